@@ -1,0 +1,50 @@
+"""edlfunnel: sampling-based sum-of-squares invariant funnels for entry vehicles.
+
+A companion library to Derollez, Le Cleac'h & Manchester, "Robust Entry Vehicle Guidance
+with Sampling-Based Invariant Funnels" (IEEE Aerospace 2021). The usual cycle is
+
+1. a :class:`System` from sympy expressions (or a model from :mod:`edlfunnel.models`);
+2. a reference :class:`Trajectory` and its :func:`tvlqr` gains;
+3. a :class:`FunnelProblem` with the initial and disturbance :class:`Ellipsoid` sets
+   (or a ready one from :mod:`edlfunnel.scenarios`);
+4. a solver from :mod:`edlfunnel.funnel` (:func:`sampling_sos`, :func:`monte_carlo`,
+   :func:`linear_ellipsoid`), each returning a :class:`Funnel`.
+"""
+
+from . import funnel, models, plotting, scenarios
+from .ellipsoids import Ellipsoid
+from .funnel import (
+    CertificateError,
+    Funnel,
+    FunnelProblem,
+    linear_ellipsoid,
+    monte_carlo,
+    sampling_sos,
+)
+from .lqr import TVLQRResult, tvlqr
+from .polynomials import PolynomialMap, evaluate_basis, monomial_exponents
+from .systems import System
+from .trajectory import Trajectory, rollout, simulate_closed_loop
+
+__all__ = [
+    "System",
+    "Trajectory",
+    "rollout",
+    "simulate_closed_loop",
+    "Ellipsoid",
+    "tvlqr",
+    "TVLQRResult",
+    "PolynomialMap",
+    "evaluate_basis",
+    "monomial_exponents",
+    "FunnelProblem",
+    "Funnel",
+    "CertificateError",
+    "sampling_sos",
+    "monte_carlo",
+    "linear_ellipsoid",
+    "funnel",
+    "models",
+    "plotting",
+    "scenarios",
+]

@@ -1,0 +1,138 @@
+"""Input validation and random-number helpers shared by every public function.
+
+Every public entry point of edlfunnel validates its arguments here, so that bad input
+fails early with a message that names the argument, instead of producing NaN funnels
+deep inside a solver.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "as_generator",
+    "as_finite_array",
+    "as_symmetric_matrix",
+    "as_positive_definite",
+    "as_positive_definite_stack",
+]
+
+
+def as_generator(seed):
+    """Return a :class:`numpy.random.Generator` for ``seed``.
+
+    Parameters
+    ----------
+    seed : int, numpy.random.Generator or None
+        An integer seed, an existing generator (returned unchanged) or ``None``
+        (fresh OS entropy; avoid it where results must be reproducible).
+
+    Returns
+    -------
+    numpy.random.Generator
+
+    Examples
+    --------
+    >>> as_generator(3).integers(10) == as_generator(3).integers(10)
+    True
+    """
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is None or isinstance(seed, (int, np.integer)):
+        return np.random.default_rng(seed)
+    raise TypeError(f"seed must be an int, a numpy Generator or None, got {type(seed).__name__}")
+
+
+def as_finite_array(value, name, shape=None, ndim=None):
+    """Convert ``value`` to a float array and check that it is finite.
+
+    Parameters
+    ----------
+    value : array_like
+        The data.
+    name : str
+        Argument name used in error messages.
+    shape : tuple of (int or None), optional
+        Required shape; ``None`` entries match any length.
+    ndim : int, optional
+        Required number of dimensions (ignored when ``shape`` is given).
+
+    Returns
+    -------
+    ndarray of float
+
+    Raises
+    ------
+    ValueError
+        If the array has the wrong shape or contains NaN or inf.
+    """
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a numeric array: {err}") from None
+    if shape is not None:
+        if array.ndim != len(shape) or any(
+            want is not None and have != want for have, want in zip(array.shape, shape)
+        ):
+            expected = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+            raise ValueError(f"{name} must have shape {expected}, got {array.shape}")
+    elif ndim is not None and array.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return array
+
+
+def as_symmetric_matrix(value, name, size=None, rtol=1e-9):
+    """Check that ``value`` is a finite, square, symmetric matrix and return it symmetrised.
+
+    Raises
+    ------
+    ValueError
+        If it is not square, not of the required size, not finite or not symmetric.
+    """
+    matrix = as_finite_array(value, name, ndim=2)
+    if matrix.shape[0] != matrix.shape[1]:
+        raise ValueError(f"{name} must be square, got shape {matrix.shape}")
+    if size is not None and matrix.shape[0] != size:
+        raise ValueError(f"{name} must be {size}x{size}, got {matrix.shape}")
+    scale = max(np.max(np.abs(matrix)), np.finfo(float).tiny)
+    if np.max(np.abs(matrix - matrix.T)) > rtol * scale:
+        raise ValueError(f"{name} must be symmetric")
+    return 0.5 * (matrix + matrix.T)
+
+
+def as_positive_definite(value, name, size=None):
+    """Check that ``value`` is a symmetric positive-definite matrix.
+
+    Returns
+    -------
+    matrix : ndarray, shape (n, n)
+        The symmetrised matrix.
+
+    Raises
+    ------
+    ValueError
+        If the matrix is not symmetric positive definite (Cholesky fails).
+    """
+    matrix = as_symmetric_matrix(value, name, size)
+    try:
+        np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        smallest = np.linalg.eigvalsh(matrix)[0]
+        raise ValueError(
+            f"{name} must be positive definite (smallest eigenvalue {smallest:.3g})"
+        ) from None
+    return matrix
+
+
+def as_positive_definite_stack(value, name, count, size):
+    """Check a stack of symmetric positive-definite matrices, shape (count, size, size).
+
+    Raises
+    ------
+    ValueError
+        Naming the first offending index, e.g. ``P[7] must be positive definite``.
+    """
+    stack = as_finite_array(value, name, shape=(count, size, size))
+    return np.stack([as_positive_definite(m, f"{name}[{k}]") for k, m in enumerate(stack)])

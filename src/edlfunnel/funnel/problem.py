@@ -1,0 +1,101 @@
+"""The funnel problem: a system, a reference, Lyapunov shapes, gains and uncertainty sets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .._checks import as_finite_array, as_positive_definite_stack
+from ..ellipsoids import Ellipsoid
+from ..systems import System
+from ..trajectory import Trajectory
+
+__all__ = ["FunnelProblem"]
+
+
+@dataclass(frozen=True)
+class FunnelProblem:
+    """Everything a funnel solver needs.
+
+    The funnel slices are F_k = {x̄ : V_k(x̄) = ½ x̄ᵀ P_k x̄ ≤ ρ_k}, x̄ = x − x*_k, for the
+    closed loop u = u*_k − K_k x̄ (paper eq. funnel_discrete_slice).
+
+    Parameters
+    ----------
+    system : System
+        ẋ = f(x, u, w).
+    reference : Trajectory
+        The nominal (x*, u*) at N knots, dynamically consistent with ``system`` at w = 0.
+    P : ndarray, shape (N, n, n)
+        Symmetric positive-definite Lyapunov shapes (for instance from :func:`~edlfunnel.lqr.tvlqr`,
+        but any are accepted).
+    K : ndarray, shape (N, m, n)
+        Feedback gains.
+    initial_set : Ellipsoid
+        S_1 = {x̄ : ½ x̄ᵀ M_1 x̄ ≤ 1}, a set of initial *deviations*, centred at 0.
+    disturbance_set : Ellipsoid, optional
+        W = {w : ½ wᵀ U w ≤ 1}, centred at 0; required exactly when the system has p > 0
+        disturbances.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument (and knot) that is inconsistent.
+    """
+
+    system: System
+    reference: Trajectory
+    P: np.ndarray
+    K: np.ndarray
+    initial_set: Ellipsoid
+    disturbance_set: Optional[Ellipsoid] = None
+
+    def __post_init__(self):
+        if not isinstance(self.system, System):
+            raise TypeError("system must be an edlfunnel System")
+        if not isinstance(self.reference, Trajectory):
+            raise TypeError("reference must be an edlfunnel Trajectory")
+        n, m, N = self.system.n, self.system.m, self.reference.n_knots
+        if (self.reference.n, self.reference.m) != (n, m):
+            raise ValueError(
+                f"reference has (n, m) = ({self.reference.n}, {self.reference.m}), system has ({n}, {m})"
+            )
+        P = as_positive_definite_stack(self.P, "P", N, n)
+        K = as_finite_array(self.K, "K", shape=(N, m, n))
+        if not isinstance(self.initial_set, Ellipsoid):
+            raise TypeError("initial_set must be an Ellipsoid")
+        if self.initial_set.dim != n:
+            raise ValueError(f"initial_set must have dimension {n}, got {self.initial_set.dim}")
+        if np.any(self.initial_set.center != 0):
+            raise ValueError("initial_set must be centred at 0 (it is a set of deviations from x*_1)")
+        p = self.system.p
+        if self.disturbance_set is None and p > 0:
+            raise ValueError(f"the system has {p} disturbances: disturbance_set is required")
+        if self.disturbance_set is not None:
+            if not isinstance(self.disturbance_set, Ellipsoid):
+                raise TypeError("disturbance_set must be an Ellipsoid")
+            if self.disturbance_set.dim != p:
+                raise ValueError(f"disturbance_set must have dimension {p}, got {self.disturbance_set.dim}")
+            if np.any(self.disturbance_set.center != 0):
+                raise ValueError("disturbance_set must be centred at 0 (w = 0 is nominal)")
+        for name, value in (("P", P), ("K", K)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_knots(self):
+        """Number of knots N."""
+        return self.reference.n_knots
+
+    @property
+    def t(self):
+        """Knot times, shape (N,)."""
+        return self.reference.t
+
+    def initial_rho(self):
+        """ρ_1 = λ_max(P_1, M_1), the smallest ρ with M_1 − P_1/ρ ⪰ 0 (paper eq. initial_constraint)."""
+        from scipy.linalg import eigh
+
+        return float(eigh(self.P[0], self.initial_set.shape, eigvals_only=True)[-1])

@@ -1,0 +1,261 @@
+"""Dynamical systems defined once in sympy and compiled to vectorised numpy functions.
+
+A :class:`System` is ẋ = f(x, u, w): state x (n), control u (m, possibly empty) and
+disturbance or uncertain parameters w (p, possibly empty). It is built from sympy
+expressions by :meth:`System.from_sympy`, which compiles, once:
+
+* ``f(x, u, w)`` and its Jacobians, vectorised over leading axes;
+* exact Taylor expansions to a chosen order about any point, as
+  :class:`~edlfunnel.polynomials.PolynomialMap` objects (symmetric derivative tensors),
+  which the funnel solvers evaluate on thousands of samples at once.
+
+The closed loop of a tracking controller u = u* − K (x − x*) is obtained from the open-loop
+expansion by a linear substitution (:meth:`System.closed_loop_taylor`), so the expensive
+symbolic work does not depend on the gains.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import cached_property
+
+import numpy as np
+import sympy as sp
+
+from ._checks import as_finite_array
+from .polynomials import PolynomialMap
+
+__all__ = ["System"]
+
+
+def _as_symbols(symbols, name):
+    if symbols is None:
+        return ()
+    if isinstance(symbols, sp.Symbol):
+        symbols = (symbols,)
+    symbols = tuple(sp.Matrix(symbols)) if isinstance(symbols, sp.MatrixBase) else tuple(symbols)
+    for s in symbols:
+        if not isinstance(s, sp.Symbol):
+            raise TypeError(f"{name} must contain sympy Symbols, got {s!r}")
+    return symbols
+
+
+def _broadcast_stack(values, shape):
+    """Stack lambdify outputs (arrays or scalars) into an array of shape shape + (len,)."""
+    return np.stack([np.broadcast_to(np.asarray(v, dtype=float), shape) for v in values], axis=-1)
+
+
+class System:
+    """A continuous-time system ẋ = f(x, u, w) compiled from sympy.
+
+    Build it with :meth:`from_sympy`. Units are those of the expressions given; the
+    models shipped with edlfunnel document theirs (SI, or a stated scaling).
+
+    Attributes
+    ----------
+    state, control, disturbance : tuple of sympy.Symbol
+        The variables, in order.
+    dynamics : sympy.Matrix, shape (n, 1)
+        The right-hand side f(x, u, w).
+    name : str
+    """
+
+    def __init__(self, state, control, disturbance, dynamics, name):
+        self.state = state
+        self.control = control
+        self.disturbance = disturbance
+        self.dynamics = dynamics
+        self.name = name
+        variables = state + control + disturbance
+        self._f = sp.lambdify(variables, list(dynamics), modules="numpy", cse=True)
+        jac = dynamics.jacobian(sp.Matrix(variables)) if variables else sp.zeros(len(state), 0)
+        self._jac = sp.lambdify(variables, list(jac), modules="numpy", cse=True)
+        self._taylor_cache = {}
+
+    @classmethod
+    def from_sympy(cls, state, control, dynamics, disturbance=None, name=None):
+        """Compile a system from sympy symbols and expressions.
+
+        Parameters
+        ----------
+        state : sequence of sympy.Symbol, length n
+        control : sequence of sympy.Symbol, length m (may be empty)
+        dynamics : sequence of sympy expressions, length n
+            ẋ_i = dynamics[i](x, u, w).
+        disturbance : sequence of sympy.Symbol, length p, optional
+            Disturbances or uncertain parameters, w = 0 being nominal.
+        name : str, optional
+
+        Returns
+        -------
+        System
+
+        Raises
+        ------
+        ValueError
+            If the dimensions disagree, a symbol is repeated, or the dynamics contain a
+            symbol that is neither state, control nor disturbance.
+
+        Examples
+        --------
+        >>> x, v, u = sp.symbols("x v u")
+        >>> sys = System.from_sympy([x, v], [u], [v, u - x])
+        >>> sys.f(np.array([1.0, 2.0]), np.array([0.5]))
+        array([ 2. , -0.5])
+        """
+        state = _as_symbols(state, "state")
+        control = _as_symbols(control, "control")
+        disturbance = _as_symbols(disturbance, "disturbance")
+        if not state:
+            raise ValueError("state must contain at least one symbol")
+        variables = state + control + disturbance
+        if len(set(variables)) != len(variables):
+            raise ValueError("state, control and disturbance symbols must be distinct")
+        dynamics = sp.Matrix(list(dynamics))
+        if dynamics.shape[0] != len(state):
+            raise ValueError(
+                f"dynamics has {dynamics.shape[0]} expressions but state has {len(state)} symbols"
+            )
+        unknown = set().union(*(e.free_symbols for e in dynamics)) - set(variables)
+        if unknown:
+            names = ", ".join(sorted(str(s) for s in unknown))
+            raise ValueError(f"dynamics depend on symbols that are not variables: {names}")
+        return cls(state, control, disturbance, dynamics, name or "system")
+
+    @property
+    def n(self):
+        """State dimension."""
+        return len(self.state)
+
+    @property
+    def m(self):
+        """Control dimension."""
+        return len(self.control)
+
+    @property
+    def p(self):
+        """Disturbance dimension."""
+        return len(self.disturbance)
+
+    def __repr__(self):
+        return f"System(name={self.name!r}, n={self.n}, m={self.m}, p={self.p})"
+
+    def _arguments(self, x, u, w):
+        x = np.asarray(x, dtype=float)
+        u = np.zeros(x.shape[:-1] + (0,)) if u is None and self.m == 0 else np.asarray(u, dtype=float)
+        w = np.zeros(x.shape[:-1] + (self.p,)) if w is None else np.asarray(w, dtype=float)
+        for name, value, size in (("x", x, self.n), ("u", u, self.m), ("w", w, self.p)):
+            if value.ndim == 0 or value.shape[-1] != size:
+                raise ValueError(f"{name} must have last dimension {size}, got shape {value.shape}")
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], w.shape[:-1])
+        columns = [x[..., i] for i in range(self.n)]
+        columns += [u[..., i] for i in range(self.m)] + [w[..., i] for i in range(self.p)]
+        return columns, shape
+
+    def f(self, x, u=None, w=None):
+        """Evaluate ẋ = f(x, u, w), vectorised over leading axes.
+
+        Parameters
+        ----------
+        x : ndarray, shape (..., n)
+        u : ndarray, shape (..., m); may be omitted when m = 0
+        w : ndarray, shape (..., p), optional
+            Defaults to the nominal w = 0.
+
+        Returns
+        -------
+        ndarray, shape (..., n)
+        """
+        columns, shape = self._arguments(x, u, w)
+        return _broadcast_stack(self._f(*columns), shape)
+
+    def jacobians(self, x, u=None, w=None):
+        """Jacobians of f with respect to x, u and w.
+
+        Returns
+        -------
+        A : ndarray, shape (..., n, n)
+        B : ndarray, shape (..., n, m)
+        E : ndarray, shape (..., n, p)
+        """
+        columns, shape = self._arguments(x, u, w)
+        q = self.n + self.m + self.p
+        jac = _broadcast_stack(self._jac(*columns), shape).reshape(shape + (self.n, q))
+        return jac[..., : self.n], jac[..., self.n : self.n + self.m], jac[..., self.n + self.m :]
+
+    def _taylor_function(self, order):
+        """Compile (once per order) every distinct partial derivative up to ``order``."""
+        if order not in self._taylor_cache:
+            variables = self.state + self.control + self.disturbance
+            derivatives = {(): self.dynamics}
+            keys = [()]
+            for degree in range(1, order + 1):
+                for key in itertools.combinations_with_replacement(range(len(variables)), degree):
+                    derivatives[key] = derivatives[key[:-1]].diff(variables[key[-1]])
+                    keys.append(key)
+            flat = [expr for key in keys for expr in derivatives[key]]
+            function = sp.lambdify(variables, flat, modules="numpy", cse=True)
+            self._taylor_cache[order] = (keys, function)
+        return self._taylor_cache[order]
+
+    def taylor(self, x0, u0=None, w0=None, order=3):
+        """Taylor expansion of the open loop about (x0, u0, w0).
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (n,)
+        u0 : ndarray, shape (m,)
+        w0 : ndarray, shape (p,), optional (default 0)
+        order : int
+            Taylor order r ≥ 1.
+
+        Returns
+        -------
+        PolynomialMap
+            In the deviation y = (x − x0, u − u0, w − w0), of length q = n + m + p:
+            ``f(x0 + dx, u0 + du, w0 + dw) ≈ T(dx, du, dw)``.
+        """
+        if int(order) != order or order < 1:
+            raise ValueError(f"order must be an integer >= 1, got {order}")
+        x0 = as_finite_array(x0, "x0", shape=(self.n,))
+        u0 = as_finite_array(np.zeros(0) if u0 is None else u0, "u0", shape=(self.m,))
+        w0 = as_finite_array(np.zeros(self.p) if w0 is None else w0, "w0", shape=(self.p,))
+        keys, function = self._taylor_function(int(order))
+        values = np.asarray(
+            [float(v) for v in function(*np.concatenate([x0, u0, w0]))], dtype=float
+        ).reshape(len(keys), self.n)
+        q = self.n + self.m + self.p
+        tensors = [np.zeros((self.n,) + (q,) * j) for j in range(int(order) + 1)]
+        for key, value in zip(keys, values):
+            for perm in set(itertools.permutations(key)):
+                tensors[len(key)][(slice(None),) + perm] = value
+        return PolynomialMap(tuple(tensors))
+
+    def closed_loop_taylor(self, x0, u0, K, order=3):
+        """Taylor expansion of the closed loop f(x, u0 − K (x − x0), w) about (x0, w = 0).
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (n,)
+        u0 : ndarray, shape (m,)
+        K : ndarray, shape (m, n)
+            Feedback gain.
+        order : int
+
+        Returns
+        -------
+        PolynomialMap
+            In the variables (x̄, w), q = n + p.
+        """
+        K = as_finite_array(K, "K", shape=(self.m, self.n))
+        transform = np.zeros((self.n + self.m + self.p, self.n + self.p))
+        transform[: self.n, : self.n] = np.eye(self.n)
+        transform[self.n : self.n + self.m, : self.n] = -K
+        transform[self.n + self.m :, self.n :] = np.eye(self.p)
+        return self.taylor(x0, u0, None, order).substitute(transform)
+
+    @cached_property
+    def is_polynomial(self):
+        """True when f is a polynomial in (x, u, w), so a Taylor expansion of its degree is exact."""
+        variables = self.state + self.control + self.disturbance
+        return all(e.is_polynomial(*variables) for e in self.dynamics)

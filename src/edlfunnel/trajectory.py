@@ -1,0 +1,227 @@
+"""Trajectories and their simulation: open-loop rollouts and the closed loop of a tracking controller.
+
+Time is discretised at knots t_1 < … < t_N. The control u[k] acts on [t_k, t_{k+1})
+(zero-order hold), and every integration uses the classical fourth-order Runge–Kutta
+scheme (RK4), ``substeps`` steps per knot interval.
+
+Two closed loops are available in :func:`simulate_closed_loop`, because a funnel is only
+meaningful for the controller the vehicle really runs:
+
+``"tracking"`` (default)
+    u(t) = u*_k − K_k (x(t) − x*(t)), where the reference x*(t) inside the step is
+    integrated alongside x under u*_k from x*_k. This is continuous feedback on the
+    reference's own motion.
+``"zoh"``
+    u(t) = u*_k − K_k (x(t_k) − x*_k), held over the step: what a flight computer
+    sampling at the knots does.
+
+Holding x*_k fixed while x moves over the step (u = u*_k − K_k (x(t) − x*_k)) is *not*
+offered: that law fights the reference's own motion and leaves any funnel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_finite_array
+
+__all__ = ["Trajectory", "rk4_step", "rollout", "simulate_closed_loop", "CONTROLLERS"]
+
+CONTROLLERS = ("tracking", "zoh")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A state and control trajectory on a time grid.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Strictly increasing knot times (units of the system, s for SI models).
+    x : ndarray, shape (N, n)
+        States at the knots.
+    u : ndarray, shape (N, m)
+        Controls; u[k] acts on [t_k, t_{k+1}); the last row is the value held at t_N.
+
+    Raises
+    ------
+    ValueError
+        If shapes disagree, data are not finite, or times do not increase.
+
+    Examples
+    --------
+    >>> traj = Trajectory(np.array([0.0, 1.0]), np.zeros((2, 3)), np.zeros((2, 1)))
+    >>> traj.n_knots, traj.n, traj.m
+    (2, 3, 1)
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+
+    def __post_init__(self):
+        t = as_finite_array(self.t, "t", ndim=1)
+        if t.size < 2:
+            raise ValueError(f"t must have at least two knots, got {t.size}")
+        if np.any(np.diff(t) <= 0):
+            k = int(np.argmax(np.diff(t) <= 0))
+            raise ValueError(f"t must be strictly increasing (t[{k + 1}] <= t[{k}])")
+        x = as_finite_array(self.x, "x", ndim=2)
+        u = np.asarray(self.u, dtype=float)
+        if u.ndim == 1 and u.size == 0:
+            u = np.zeros((t.size, 0))
+        u = as_finite_array(u, "u", ndim=2)
+        for name, array in (("x", x), ("u", u)):
+            if array.shape[0] != t.size:
+                raise ValueError(f"{name} must have {t.size} rows (one per knot), got {array.shape[0]}")
+        for name, value in (("t", t), ("x", x), ("u", u)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_knots(self):
+        """Number of knots N."""
+        return self.t.size
+
+    @property
+    def n(self):
+        """State dimension."""
+        return self.x.shape[1]
+
+    @property
+    def m(self):
+        """Control dimension."""
+        return self.u.shape[1]
+
+    @property
+    def dt(self):
+        """Step lengths t_{k+1} − t_k, shape (N − 1,)."""
+        return np.diff(self.t)
+
+
+def rk4_step(derivative, x, h):
+    """One classical RK4 step of ẋ = derivative(x) with step h (vectorised over leading axes)."""
+    k1 = derivative(x)
+    k2 = derivative(x + 0.5 * h * k1)
+    k3 = derivative(x + 0.5 * h * k2)
+    k4 = derivative(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def _check_system_data(system, t, u, w, count):
+    t = as_finite_array(t, "t", ndim=1)
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("t must be strictly increasing")
+    u = as_finite_array(np.zeros((t.size, 0)) if u is None else u, "u", shape=(t.size, system.m))
+    if w is not None:
+        w = as_finite_array(w, "w")
+        if w.shape[-1] != system.p:
+            raise ValueError(f"w must have last dimension {system.p}, got shape {w.shape}")
+        if w.ndim == 2 and count is not None and w.shape[0] != count:
+            raise ValueError(f"w must have one row per initial state ({count}), got {w.shape[0]}")
+    return t, u, w
+
+
+def rollout(system, x0, t, u=None, w=None, substeps=1):
+    """Simulate the open loop with zero-order-hold controls.
+
+    Parameters
+    ----------
+    system : System
+    x0 : ndarray, shape (n,)
+        Initial state.
+    t : ndarray, shape (N,)
+        Knot times.
+    u : ndarray, shape (N, m)
+        Controls, u[k] held on [t_k, t_{k+1}).
+    w : ndarray, shape (p,), optional
+        Constant disturbance (default nominal 0).
+    substeps : int
+        RK4 steps per knot interval.
+
+    Returns
+    -------
+    Trajectory
+    """
+    x0 = as_finite_array(x0, "x0", shape=(system.n,))
+    t, u, w = _check_system_data(system, t, u, w, None)
+    x = np.empty((t.size, system.n))
+    x[0] = x0
+    for k in range(t.size - 1):
+        h = (t[k + 1] - t[k]) / substeps
+        state = x[k]
+        for _ in range(substeps):
+            state = rk4_step(lambda s: system.f(s, u[k], w), state, h)
+        x[k + 1] = state
+    if not np.all(np.isfinite(x)):
+        k = int(np.argmax(~np.all(np.isfinite(x), axis=1)))
+        raise FloatingPointError(f"rollout diverged: non-finite state at knot {k}")
+    return Trajectory(t, x, u)
+
+
+def simulate_closed_loop(system, reference, K, x0, w=None, controller="tracking", substeps=1):
+    """Simulate many closed-loop trajectories around a reference at once.
+
+    Parameters
+    ----------
+    system : System
+    reference : Trajectory
+    K : ndarray, shape (N, m, n)
+        Feedback gains, u = u* − K (x − x*).
+    x0 : ndarray, shape (S, n)
+        Initial states (absolute, not deviations).
+    w : ndarray, shape (S, p) or (p,), optional
+        Disturbance held constant along each trajectory (default 0).
+    controller : {"tracking", "zoh"}
+        Which feedback law is simulated; see the module docstring.
+    substeps : int
+        RK4 steps per knot interval.
+
+    Returns
+    -------
+    x : ndarray, shape (N, S, n)
+        States at the knots.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    x0 = as_finite_array(np.atleast_2d(x0), "x0", shape=(None, system.n))
+    _, _, w = _check_system_data(system, reference.t, reference.u, w, x0.shape[0])
+    K = as_finite_array(K, "K", shape=(reference.n_knots, system.m, system.n))
+    n, count = system.n, x0.shape[0]
+    states = np.empty((reference.n_knots, count, n))
+    states[0] = x0
+    for k in range(reference.n_knots - 1):
+        h = (reference.t[k + 1] - reference.t[k]) / substeps
+        u_ref, gain = reference.u[k], K[k]
+        if controller == "zoh":
+            u_held = u_ref - (states[k] - reference.x[k]) @ gain.T
+            x = states[k]
+            for _ in range(substeps):
+                x = rk4_step(lambda s: system.f(s, u_held, w), x, h)
+        else:
+            x, x_ref = states[k], reference.x[k][None, :]
+            for _ in range(substeps):
+                x, x_ref = _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h)
+        states[k + 1] = x
+    return states
+
+
+def _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h):
+    """RK4 step of x under u = u_ref − K (x − x_ref), with x_ref integrated in the same stages.
+
+    The reference (one row) is integrated beside the S trajectories so that the feedback
+    sees the reference's own motion inside the step, without simulating it S times.
+    """
+    def stage(dx, dx_ref, scale):
+        xs, xr = x + scale * dx, x_ref + scale * dx_ref
+        return system.f(xs, u_ref - (xs - xr) @ gain.T, w), system.f(xr, u_ref)
+
+    k1, r1 = stage(0.0, 0.0, 0.0)
+    k2, r2 = stage(k1, r1, 0.5 * h)
+    k3, r3 = stage(k2, r2, 0.5 * h)
+    k4, r4 = stage(k3, r3, h)
+    x_next = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    x_ref_next = x_ref + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+    return x_next, x_ref_next

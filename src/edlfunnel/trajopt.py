@@ -1,0 +1,629 @@
+r"""Trajectory optimisation by sequential convex programming (SCvx with a trust region).
+
+The paper computes its entry reference with ALTRO, an augmented-Lagrangian iLQR. We
+use the other standard family for entry, *successive convexification* (SCvx,
+Mao, Szmuk & Açıkmeşe 2016-2018) on cvxpy + Clarabel, for these reasons:
+
+* the entry problem is dominated by constraints (bank-angle and bank-rate bounds,
+  heat-rate and g-load path constraints, three terminal equalities, a free final
+  time); SCP imposes all of them, linearised, inside each convex subproblem, so
+  there is no penalty/multiplier schedule to tune and terminal constraints are met
+  to solver precision;
+* virtual controls on the dynamics and slacks on the path constraints (both
+  penalised exactly, in the L1 norm) keep every subproblem feasible, even from a
+  poor initial guess; the trust region with an actual/predicted-decrease ratio test
+  makes the iteration monotone in the penalised cost, and deterministic;
+* the subproblem is a small QP (≈ 1 900 variables for 121 knots), parametrised once
+  for cvxpy (DPP) so that each iteration costs milliseconds to tens of milliseconds.
+
+On a linear system with quadratic cost and no active constraints, the linearisation is
+exact, the first step is the optimum and the second iteration only confirms it: this
+is the analogue of iLQR's one-step convergence on LQR, and it is tested against the
+discrete Riccati recursion.
+
+Transcription
+-------------
+Knots :math:`t_k = k\,t_f/(N-1)`, :math:`k = 0 … N-1`; states :math:`x_k`; controls
+:math:`u_k` held constant on :math:`[t_k, t_{k+1})` (zero-order hold); the dynamics are
+one RK4 step per interval, :math:`x_{k+1} = \Phi(x_k, u_k, t_f/(N-1))`, the same
+discretisation as :func:`edlfunnel.trajectory.rollout`. The final time :math:`t_f` is
+a decision variable when ``final_time_bounds`` is given (time dilation on a fixed-step
+grid), fixed otherwise. The cost is discrete:
+
+.. math::
+   :label: trajopt_cost
+
+   J = \sum_{k=0}^{N-2} \tfrac12\big[(x_k - x_r)^T Q (x_k - x_r) + u_k^T R u_k\big]
+       + \tfrac12 (x_{N-1} - x_r)^T Q_f (x_{N-1} - x_r)
+       + \sum_{k=0}^{N-3} \tfrac12 \Delta u_k^T R_\Delta \Delta u_k + c_t\, t_f,
+
+subject to :math:`u_{lo} ≤ u_k ≤ u_{hi}`, :math:`|u_{k+1} - u_k| ≤ \dot u_{max} t_f/(N-1)`,
+path constraints :math:`c_j(x_k) ≤ \bar c_j` at every knot and terminal equalities
+:math:`x_{N-1,i} = x^{target}_i` on chosen components.
+
+Each SCvx iteration linearises Φ and the :math:`c_j` about the current iterate,
+adds virtual controls :math:`\nu_k` and slacks :math:`s_{jk} ≥ 0` penalised by
+:math:`\lambda(\sum\|\nu_k\|_1 + \sum s_{jk})`, bounds the step by an L∞ trust region
+(in the variables normalised by ``state_scale``, ``control_scale`` and the initial
+final time), and accepts or rejects the step by the ratio of actual to predicted
+decrease of the penalised cost.
+
+References
+----------
+Howell2019 : T. A. Howell, B. E. Jackson, Z. Manchester, "ALTRO: A Fast Solver for
+Constrained Trajectory Optimization", IROS 2019 (the solver of the paper, for comparison).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cvxpy as cp
+import numpy as np
+
+from ._checks import as_finite_array
+from .trajectory import Trajectory, rk4_step, rollout
+
+__all__ = [
+    "PathConstraint",
+    "TrajOptProblem",
+    "TrajOptOptions",
+    "ConvergenceReport",
+    "TrajOptResult",
+    "solve_trajopt",
+    "rk4_step_jacobians",
+]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PathConstraint:
+    """A scalar state constraint c(x) ≤ upper imposed at every knot.
+
+    Parameters
+    ----------
+    name : str
+        Label used in reports.
+    function : callable
+        ``function(x) -> (values, gradients)`` for states ``x`` of shape (N, n):
+        values shape (N,), gradients shape (N, n).
+    upper : float
+        Bound, in the units of ``function``.
+    scale : float
+        Typical magnitude used to normalise the constraint (default ``upper``).
+    """
+
+    name: str
+    function: Callable
+    upper: float
+    scale: float | None = None
+
+
+@dataclass(frozen=True)
+class TrajOptProblem:
+    """A trajectory optimisation problem on a fixed-step grid (eq. (trajopt_cost)).
+
+    Parameters
+    ----------
+    system : System
+        Dynamics ẋ = f(x, u) (disturbance set to zero).
+    x0 : ndarray, shape (n,)
+        Initial state (fixed).
+    num_knots : int
+        N ≥ 3.
+    final_time : float
+        Final time if fixed, else its initial guess.
+    final_time_bounds : tuple of float, optional
+        (lower, upper) to make t_f a decision variable.
+    Q, R, Qf, R_rate : ndarray, optional
+        Weights (default zero state weights, R = 0, R_rate = 0), shapes (n, n), (m, m),
+        (n, n), (m, m), positive semi-definite.
+    x_ref : ndarray, shape (n,), optional
+        State reference of the Q, Qf terms (default zero).
+    final_time_weight : float
+        c_t.
+    u_lower, u_upper : ndarray, shape (m,), optional
+        Control bounds.
+    rate_max : ndarray, shape (m,), optional
+        Bound on |u_{k+1} − u_k| / Δt.
+    terminal_indices : tuple of int
+        State components fixed at the last knot.
+    terminal_values : ndarray
+        Their values.
+    path_constraints : tuple of PathConstraint
+    state_scale, control_scale : ndarray, optional
+        Typical step sizes used to normalise the variables and the trust region
+        (default ones).
+    """
+
+    system: object
+    x0: np.ndarray
+    num_knots: int
+    final_time: float
+    final_time_bounds: tuple | None = None
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
+    Qf: np.ndarray | None = None
+    R_rate: np.ndarray | None = None
+    x_ref: np.ndarray | None = None
+    final_time_weight: float = 0.0
+    u_lower: np.ndarray | None = None
+    u_upper: np.ndarray | None = None
+    rate_max: np.ndarray | None = None
+    terminal_indices: tuple = ()
+    terminal_values: np.ndarray | None = None
+    path_constraints: tuple = ()
+    state_scale: np.ndarray | None = None
+    control_scale: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TrajOptOptions:
+    """Options of :func:`solve_trajopt`.
+
+    Parameters
+    ----------
+    max_iterations : int
+    trust_radius : float
+        Initial L∞ trust radius in normalised units.
+    min_trust_radius, max_trust_radius : float
+    penalty : float
+        λ, weight of the L1 penalties on virtual controls and slacks.
+    tolerance : float
+        Stop when the predicted decrease is below ``tolerance · (1 + |cost|)``.
+    feasibility_tolerance : float
+        Largest accepted normalised dynamics defect and constraint violation.
+    solver : str
+        cvxpy solver name.
+    verbose : bool
+        Print a log line per iteration (they also go to the ``edlfunnel.trajopt`` logger).
+    """
+
+    max_iterations: int = 60
+    trust_radius: float = 1.0
+    min_trust_radius: float = 1e-6
+    max_trust_radius: float = 100.0
+    penalty: float = 1e4
+    tolerance: float = 1e-7
+    feasibility_tolerance: float = 1e-7
+    solver: str = "CLARABEL"
+    verbose: bool = False
+
+
+@dataclass(frozen=True)
+class ConvergenceReport:
+    """What :func:`solve_trajopt` did.
+
+    Attributes
+    ----------
+    method : str
+    converged : bool
+    status : str
+    iterations : int
+    cost : float
+        J of eq. (trajopt_cost) at the returned trajectory.
+    constraint_violation : float
+        Largest normalised path/terminal violation of the returned (re-simulated) trajectory.
+    dynamics_defect : float
+        Largest normalised defect of the last iterate (before re-simulation).
+    time_s : float
+        Wall-clock time.
+    history : tuple of dict
+        One entry per iteration (cost, penalised cost, defect, violation, radius, ratio, accepted).
+    """
+
+    method: str
+    converged: bool
+    status: str
+    iterations: int
+    cost: float
+    constraint_violation: float
+    dynamics_defect: float
+    time_s: float
+    history: tuple = field(repr=False, default=())
+
+
+@dataclass(frozen=True)
+class TrajOptResult:
+    """Optimised trajectory and its report.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Re-simulated with :func:`~edlfunnel.trajectory.rollout` from ``x0`` under the optimal controls (so
+        exactly consistent with the discretisation); ``u`` has N rows, the last one
+        repeating the last interval's control.
+    final_time : float
+    report : ConvergenceReport
+    problem : TrajOptProblem
+    options : TrajOptOptions
+    """
+
+    trajectory: Trajectory
+    final_time: float
+    report: ConvergenceReport
+    problem: TrajOptProblem = field(repr=False)
+    options: TrajOptOptions = field(repr=False)
+
+
+def _step(system, x, u, h):
+    """One RK4 step under zero-order-hold u, batched over leading axes (h scalar)."""
+    return rk4_step(lambda s: system.f(s, u), x, h)
+
+
+def rk4_step_jacobians(system, x, u, h):
+    """RK4 step and its exact derivatives with respect to x, u and h (chain rule).
+
+    Returns
+    -------
+    x_next : ndarray, shape (..., n)
+    A : ndarray, shape (..., n, n)
+    B : ndarray, shape (..., n, m)
+    c : ndarray, shape (..., n)
+        ∂x_next/∂h.
+    """
+    x = np.asarray(x, float)
+    u = np.asarray(u, float)
+    hh = np.asarray(h, float)
+    h1 = hh[..., None]
+    h2 = hh[..., None, None]
+    n = x.shape[-1]
+    eye = np.broadcast_to(np.eye(n), x.shape[:-1] + (n, n))
+
+    def f_jac(xs):
+        a, b, _ = system.jacobians(xs, u)
+        return system.f(xs, u), a, b
+
+    k1, a1, b1 = f_jac(x)
+    dk1x, dk1u, dk1h = a1, b1, np.zeros_like(k1)
+    x2 = x + 0.5 * h1 * k1
+    k2, a2, b2 = f_jac(x2)
+    dk2x = a2 @ (eye + 0.5 * h2 * dk1x)
+    dk2u = b2 + a2 @ (0.5 * h2 * dk1u)
+    dk2h = np.einsum("...ij,...j->...i", a2, 0.5 * k1 + 0.5 * h1 * dk1h)
+    x3 = x + 0.5 * h1 * k2
+    k3, a3, b3 = f_jac(x3)
+    dk3x = a3 @ (eye + 0.5 * h2 * dk2x)
+    dk3u = b3 + a3 @ (0.5 * h2 * dk2u)
+    dk3h = np.einsum("...ij,...j->...i", a3, 0.5 * k2 + 0.5 * h1 * dk2h)
+    x4 = x + h1 * k3
+    k4, a4, b4 = f_jac(x4)
+    dk4x = a4 @ (eye + h2 * dk3x)
+    dk4u = b4 + a4 @ (h2 * dk3u)
+    dk4h = np.einsum("...ij,...j->...i", a4, k3 + h1 * dk3h)
+    incr = (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+    x_next = x + h1 * incr
+    A = eye + h2 / 6.0 * (dk1x + 2 * dk2x + 2 * dk3x + dk4x)
+    B = h2 / 6.0 * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
+    c = incr + h1 / 6.0 * (dk1h + 2 * dk2h + 2 * dk3h + dk4h)
+    return x_next, A, B, c
+
+
+def _psd_root(matrix, name, size):
+    matrix = as_finite_array(matrix, name, shape=(size, size))
+    matrix = 0.5 * (matrix + matrix.T)
+    vals, vecs = np.linalg.eigh(matrix)
+    if vals[0] < -1e-12 * max(1.0, abs(vals[-1])):
+        raise ValueError(f"{name} must be positive semi-definite (smallest eigenvalue {vals[0]:.3g})")
+    return vecs * np.sqrt(np.clip(vals, 0.0, None))  # matrix = L Lᵀ
+
+
+class _Evaluator:
+    """Nonlinear cost, defects and violations of an iterate (normalised)."""
+
+    def __init__(self, problem, xs, us):
+        self.p = problem
+        self.xs, self.us = xs, us
+        n, m = problem.system.n, problem.system.m
+        self.n, self.m = n, m
+        z = np.zeros
+        self.Q = z((n, n)) if problem.Q is None else np.asarray(problem.Q, float)
+        self.R = z((m, m)) if problem.R is None else np.asarray(problem.R, float)
+        self.Qf = z((n, n)) if problem.Qf is None else np.asarray(problem.Qf, float)
+        self.Rr = z((m, m)) if problem.R_rate is None else np.asarray(problem.R_rate, float)
+        self.xr = z(n) if problem.x_ref is None else np.asarray(problem.x_ref, float)
+
+    def cost(self, X, U, tf):
+        dx = X - self.xr
+        du = np.diff(U, axis=0)
+        return float(
+            0.5 * np.einsum("ki,ij,kj->", dx[:-1], self.Q, dx[:-1])
+            + 0.5 * np.einsum("ki,ij,kj->", U, self.R, U)
+            + 0.5 * dx[-1] @ self.Qf @ dx[-1]
+            + 0.5 * np.einsum("ki,ij,kj->", du, self.Rr, du)
+            + self.p.final_time_weight * tf
+        )
+
+    def defects(self, X, U, tf):
+        h = tf / (self.p.num_knots - 1)
+        return (_step(self.p.system, X[:-1], U, h) - X[1:]) / self.xs
+
+    def path_violation(self, X):
+        out = []
+        for c in self.p.path_constraints:
+            vals, _ = c.function(X)
+            scale = abs(c.upper) if c.scale is None else c.scale
+            out.append(np.maximum(vals - c.upper, 0.0) / scale)
+        return np.array(out) if out else np.zeros((0, len(X)))
+
+    def penalised(self, X, U, tf, penalty):
+        return self.cost(X, U, tf) + penalty * (
+            np.abs(self.defects(X, U, tf)).sum() + self.path_violation(X).sum()
+        )
+
+
+def _validate(problem):
+    sys = problem.system
+    n, m = sys.n, sys.m
+    if not isinstance(problem.num_knots, (int, np.integer)) or problem.num_knots < 3:
+        raise ValueError(f"num_knots must be an integer >= 3, got {problem.num_knots}")
+    as_finite_array(problem.x0, "x0", shape=(n,))
+    if not (np.isfinite(problem.final_time) and problem.final_time > 0):
+        raise ValueError(f"final_time must be positive and finite, got {problem.final_time}")
+    if problem.final_time_bounds is not None:
+        lo, hi = problem.final_time_bounds
+        if not (0 < lo <= problem.final_time <= hi):
+            raise ValueError("final_time_bounds must satisfy 0 < lower <= final_time <= upper")
+    if len(problem.terminal_indices):
+        vals = as_finite_array(problem.terminal_values, "terminal_values", shape=(len(problem.terminal_indices),))
+        if any(not 0 <= i < n for i in problem.terminal_indices):
+            raise ValueError(f"terminal_indices must lie in [0, {n})")
+        del vals
+    for name, size in (("u_lower", m), ("u_upper", m), ("rate_max", m)):
+        value = getattr(problem, name)
+        if value is not None:
+            as_finite_array(value, name, shape=(size,))
+    if problem.rate_max is not None and np.any(np.asarray(problem.rate_max) <= 0):
+        raise ValueError("rate_max must be positive")
+
+
+def _build_subproblem(problem, xs, us, tf0):
+    """The parametrised convex subproblem (DPP), built once per solve."""
+    sys = problem.system
+    n, m, N = sys.n, sys.m, problem.num_knots
+    X = cp.Variable((N, n))
+    U = cp.Variable((N - 1, m))
+    T = cp.Variable()
+    nu = cp.Variable((N - 1, n))
+    par = {
+        "A": [[cp.Parameter(N - 1) for _ in range(n)] for _ in range(n)],
+        "B": [[cp.Parameter(N - 1) for _ in range(m)] for _ in range(n)],
+        "c": cp.Parameter((N - 1, n)),
+        "d": cp.Parameter((N - 1, n)),
+        "Xbar": cp.Parameter((N, n)),
+        "Ubar": cp.Parameter((N - 1, m)),
+        "Tbar": cp.Parameter(),
+        "radius": cp.Parameter(nonneg=True),
+        "G": [],
+        "e": [],
+    }
+    cons = [X[0] == problem.x0 / xs]
+    for i in range(n):
+        rhs = par["d"][:, i] + nu[:, i] + cp.multiply(par["c"][:, i], T)
+        for j in range(n):
+            rhs = rhs + cp.multiply(par["A"][i][j], X[:-1, j])
+        for j in range(m):
+            rhs = rhs + cp.multiply(par["B"][i][j], U[:, j])
+        cons.append(X[1:, i] == rhs)
+    slacks = []
+    for _ in problem.path_constraints:
+        G = [cp.Parameter(N) for _ in range(n)]
+        e = cp.Parameter(N)
+        s = cp.Variable(N, nonneg=True)
+        par["G"].append(G)
+        par["e"].append(e)
+        slacks.append(s)
+        cons.append(sum(cp.multiply(G[i], X[:, i]) for i in range(n)) <= e + s)
+    if len(problem.terminal_indices):
+        idx = list(problem.terminal_indices)
+        cons.append(X[N - 1, idx] == np.asarray(problem.terminal_values, float) / xs[idx])
+    if problem.u_lower is not None:
+        cons.append(U >= (np.asarray(problem.u_lower, float) / us)[None, :])
+    if problem.u_upper is not None:
+        cons.append(U <= (np.asarray(problem.u_upper, float) / us)[None, :])
+    if problem.rate_max is not None:
+        step = np.asarray(problem.rate_max, float) * tf0 / (N - 1) / us
+        dU = U[1:] - U[:-1]
+        for j in range(m):
+            cons += [dU[:, j] <= step[j] * T, -dU[:, j] <= step[j] * T]
+    if problem.final_time_bounds is None:
+        cons.append(T == 1.0)
+    else:
+        lo, hi = problem.final_time_bounds
+        cons += [T >= lo / tf0, T <= hi / tf0]
+    cons += [
+        cp.abs(X - par["Xbar"]) <= par["radius"],
+        cp.abs(U - par["Ubar"]) <= par["radius"],
+        cp.abs(T - par["Tbar"]) <= par["radius"],
+    ]
+
+    ev = _Evaluator(problem, xs, us)
+    Xp = cp.multiply(X, xs[None, :]) - ev.xr[None, :]
+    Up = cp.multiply(U, us[None, :])
+    cost = 0
+    for weight, expr in ((ev.Q, Xp[:-1]), (ev.Qf, Xp[N - 1:N]), (ev.R, Up), (ev.Rr, Up[1:] - Up[:-1])):
+        if np.any(weight):
+            L = _psd_root(weight, "weight", weight.shape[0])
+            cost = cost + 0.5 * cp.sum_squares(expr @ L)
+    if problem.final_time_weight:
+        cost = cost + problem.final_time_weight * tf0 * T
+    penalty = cp.Parameter(nonneg=True)
+    par["penalty"] = penalty
+    pen = cp.sum(cp.abs(nu))
+    for s in slacks:
+        pen = pen + cp.sum(s)
+    prob = cp.Problem(cp.Minimize(cost + penalty * pen), cons)
+    return prob, (X, U, T), par
+
+
+def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
+    """Solve a :class:`TrajOptProblem` by SCvx (see the module docstring).
+
+    Parameters
+    ----------
+    problem : TrajOptProblem
+    initial_guess : Trajectory, optional
+        States (N, n) and controls (N or N−1, m) on the problem's grid; its final
+        time is taken from ``t[-1]``. Default: a rollout of zero control over
+        ``problem.final_time``.
+    options : TrajOptOptions
+
+    Returns
+    -------
+    TrajOptResult
+
+    Raises
+    ------
+    ValueError
+        On malformed problems or guesses (naming the argument).
+
+    Examples
+    --------
+    A double integrator steered to the origin (one SCvx step solves it):
+
+    >>> import sympy as sp
+    >>> from edlfunnel.systems import System
+    >>> q, v, a = sp.symbols("q v a")
+    >>> sys = System.from_sympy([q, v], [a], [v, a])
+    >>> prob = TrajOptProblem(sys, np.array([1.0, 0.0]), 11, 1.0, R=np.eye(1),
+    ...                       terminal_indices=(0, 1), terminal_values=np.zeros(2))
+    >>> res = solve_trajopt(prob, options=TrajOptOptions(trust_radius=100.0))
+    >>> res.report.converged, res.report.iterations <= 2
+    (True, True)
+    >>> bool(np.allclose(res.trajectory.x[-1], 0.0, atol=1e-6))
+    True
+    """
+    start = time.perf_counter()
+    _validate(problem)
+    sys = problem.system
+    n, m, N = sys.n, sys.m, problem.num_knots
+    xs = np.ones(n) if problem.state_scale is None else as_finite_array(problem.state_scale, "state_scale", shape=(n,))
+    us = np.ones(m) if problem.control_scale is None else as_finite_array(problem.control_scale, "control_scale", shape=(m,))
+    if np.any(xs <= 0) or np.any(us <= 0):
+        raise ValueError("state_scale and control_scale must be positive")
+    x0 = np.asarray(problem.x0, float)
+    if initial_guess is None:
+        tf = float(problem.final_time)
+        Ubar = np.zeros((N - 1, m))
+        Xbar = _shoot(sys, x0, Ubar, tf, N)
+    else:
+        Xbar = as_finite_array(initial_guess.x, "initial_guess.x", shape=(N, n))
+        Ug = as_finite_array(initial_guess.u, "initial_guess.u", ndim=2)
+        if Ug.shape not in ((N, m), (N - 1, m)):
+            raise ValueError(f"initial_guess.u must have shape ({N}, {m}) or ({N - 1}, {m}), got {Ug.shape}")
+        Ubar = Ug[: N - 1].copy()
+        tf = float(np.asarray(initial_guess.t, float)[-1] - np.asarray(initial_guess.t, float)[0])
+        if not tf > 0:
+            raise ValueError("initial_guess.t must be increasing")
+    tf0 = tf
+    ev = _Evaluator(problem, xs, us)
+    subproblem, (Xv, Uv, Tv), par = _build_subproblem(problem, xs, us, tf0)
+    par["penalty"].value = options.penalty
+    radius = options.trust_radius
+    history = []
+    status = "max_iterations"
+    converged = False
+    phi = ev.penalised(Xbar, Ubar, tf, options.penalty)
+    iteration = 0
+    _log(options, f"SCvx: N={N}, n={n}, m={m}, {len(problem.path_constraints)} path constraints, "
+                  f"free final time: {problem.final_time_bounds is not None}")
+    _log(options, " iter        cost   penalised     defect  violation    radius   ratio")
+    for iteration in range(1, options.max_iterations + 1):
+        h = tf / (N - 1)
+        Phi, A, B, c = rk4_step_jacobians(sys, Xbar[:-1], Ubar, h)
+        c = c / (N - 1)  # ∂/∂t_f
+        d = Phi - np.einsum("kij,kj->ki", A, Xbar[:-1]) - np.einsum("kij,kj->ki", B, Ubar) - c * tf
+        for i in range(n):
+            for j in range(n):
+                par["A"][i][j].value = A[:, i, j] * xs[j] / xs[i]
+            for j in range(m):
+                par["B"][i][j].value = B[:, i, j] * us[j] / xs[i]
+        par["c"].value = c * tf0 / xs[None, :]
+        par["d"].value = d / xs[None, :]
+        for pc, G, e in zip(problem.path_constraints, par["G"], par["e"]):
+            vals, grads = pc.function(Xbar)
+            scale = abs(pc.upper) if pc.scale is None else pc.scale
+            for i in range(n):
+                G[i].value = grads[:, i] * xs[i] / scale
+            e.value = (pc.upper - vals + np.einsum("ki,ki->k", grads, Xbar)) / scale
+        par["Xbar"].value = Xbar / xs
+        par["Ubar"].value = Ubar / us
+        par["Tbar"].value = tf / tf0
+        par["radius"].value = radius
+        try:
+            subproblem.solve(solver=options.solver)
+        except cp.error.SolverError as err:
+            status = f"subproblem solver error: {err}"
+            break
+        if subproblem.status not in ("optimal", "optimal_inaccurate"):
+            status = f"subproblem {subproblem.status}"
+            break
+        Xn = Xv.value * xs
+        Un = Uv.value * us
+        tfn = float(Tv.value) * tf0
+        predicted = phi - subproblem.value
+        phi_new = ev.penalised(Xn, Un, tfn, options.penalty)
+        actual = phi - phi_new
+        ratio = actual / predicted if predicted > 0 else 1.0
+        defect = float(np.abs(ev.defects(Xn, Un, tfn)).max())
+        viol = float(ev.path_violation(Xn).max(initial=0.0))
+        accepted = ratio > 0.0 or predicted <= 0
+        history.append(dict(iteration=iteration, cost=ev.cost(Xn, Un, tfn), penalised=phi_new, defect=defect,
+                            violation=viol, radius=radius, ratio=ratio, accepted=accepted))
+        _log(options, f"{iteration:5d} {ev.cost(Xn, Un, tfn):11.5g} {phi_new:11.5g} {defect:10.2e} "
+                      f"{viol:10.2e} {radius:9.2e} {ratio:7.3f}{'' if accepted else ' rejected'}")
+        small = predicted <= options.tolerance * (1.0 + abs(phi))
+        if accepted:
+            Xbar, Ubar, tf, phi = Xn, Un, tfn, phi_new
+        if ratio < 0.25:
+            radius = max(radius / 2.0, options.min_trust_radius)
+        elif ratio > 0.7:
+            radius = min(radius * 2.0, options.max_trust_radius)
+        feasible = (float(np.abs(ev.defects(Xbar, Ubar, tf)).max()) <= options.feasibility_tolerance
+                    and float(ev.path_violation(Xbar).max(initial=0.0)) <= options.feasibility_tolerance)
+        if small and feasible:
+            converged, status = True, "converged"
+            break
+        if radius <= options.min_trust_radius and not accepted:
+            status = "trust region collapsed"
+            break
+    defect = float(np.abs(ev.defects(Xbar, Ubar, tf)).max())
+    # Re-simulate under the optimal controls so the reference is exactly a rollout.
+    X = _shoot(sys, x0, Ubar, tf, N)
+    viol = float(ev.path_violation(X).max(initial=0.0))
+    if len(problem.terminal_indices):
+        idx = list(problem.terminal_indices)
+        term = np.abs(X[-1, idx] - np.asarray(problem.terminal_values, float)) / xs[idx]
+        viol = max(viol, float(term.max()))
+    t = np.linspace(0.0, tf, N)
+    traj = Trajectory(t=t, x=X, u=np.vstack([Ubar, Ubar[-1:]]))
+    elapsed = time.perf_counter() - start
+    report = ConvergenceReport(
+        method="SCvx (trust region, L1 exact penalty, cvxpy/" + options.solver + ")",
+        converged=converged,
+        status=status,
+        iterations=iteration,
+        cost=ev.cost(X, Ubar, tf),
+        constraint_violation=viol,
+        dynamics_defect=defect,
+        time_s=elapsed,
+        history=tuple(history),
+    )
+    _log(options, f"SCvx {status} after {iteration} iterations in {elapsed:.2f} s; "
+                  f"cost {report.cost:.6g}, violation {viol:.2e}")
+    return TrajOptResult(trajectory=traj, final_time=tf, report=report, problem=problem, options=options)
+
+
+def _shoot(system, x0, U, tf, N):
+    t = np.linspace(0.0, tf, N)
+    return rollout(system, x0, t, np.vstack([U, U[-1:]])).x
+
+
+def _log(options, message):
+    logger.info(message)
+    if options.verbose:
+        print(message, flush=True)

@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from edlfunnel import Trajectory, rollout, simulate_closed_loop
+from edlfunnel.models import dubins_car
+from edlfunnel.scenarios import dubins
+from test_lqr import linear_system
+
+
+def test_rk4_rollout_of_a_linear_system_is_the_quartic_exponential(rng):
+    # On x' = A x one RK4 step is exactly sum_{j<=4} (hA)^j / j!, which tends to expm(hA).
+    A = rng.standard_normal((3, 3))
+    system = linear_system(A, np.zeros((3, 1)))
+    t = np.linspace(0.0, 1.0, 21)
+    x0 = rng.standard_normal(3)
+    traj = rollout(system, x0, t, np.zeros((21, 1)))
+    hA = 0.05 * A
+    step = np.eye(3) + hA + hA @ hA / 2 + hA @ hA @ hA / 6 + hA @ hA @ hA @ hA / 24
+    np.testing.assert_allclose(traj.x[-1], np.linalg.matrix_power(step, 20) @ x0, rtol=1e-12)
+    np.testing.assert_allclose(traj.x[-1], expm(A) @ x0, rtol=1e-5)
+
+
+@pytest.mark.parametrize("controller", ["tracking", "zoh"])
+def test_closed_loop_from_the_reference_stays_on_it(controller):
+    problem = dubins(n_knots=31)
+    states = simulate_closed_loop(problem.system, problem.reference, problem.K, problem.reference.x[:1], controller=controller)
+    np.testing.assert_allclose(states[:, 0, :], problem.reference.x, atol=1e-12)
+
+
+def test_feedback_reduces_the_final_error(rng):
+    problem = dubins(n_knots=61)
+    x0 = problem.reference.x[0] + np.array([0.1, -0.1, 0.1])
+    open_loop = rollout(problem.system, x0, problem.t, problem.reference.u)
+    closed = simulate_closed_loop(problem.system, problem.reference, problem.K, x0[None])
+    assert np.linalg.norm(closed[-1, 0] - problem.reference.x[-1]) < 0.2 * np.linalg.norm(open_loop.x[-1] - problem.reference.x[-1])
+
+
+def test_trajectory_validation():
+    with pytest.raises(ValueError, match="strictly increasing"):
+        Trajectory(np.array([0.0, 1.0, 1.0]), np.zeros((3, 2)), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="x must have 3 rows"):
+        Trajectory(np.array([0.0, 1.0, 2.0]), np.zeros((2, 2)), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="u contains NaN"):
+        Trajectory(np.array([0.0, 1.0]), np.zeros((2, 2)), np.array([[0.0], [np.nan]]))
+    with pytest.raises(ValueError, match="controller"):
+        problem = dubins(n_knots=5)
+        simulate_closed_loop(problem.system, problem.reference, problem.K, problem.reference.x[:1], controller="frozen")
+    with pytest.raises(ValueError, match="x0 must have shape"):
+        rollout(dubins_car(), np.zeros(2), np.linspace(0, 1, 3), np.zeros((3, 1)))
