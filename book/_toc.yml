@@ -6,5 +6,6 @@
 format: jb-book
 root: intro
 chapters:
+  - file: chapters/dubins_funnel
   - file: references
   - file: status

@@ -42,8 +42,8 @@ path constraints :math:`c_j(x_k) ≤ \bar c_j` at every knot and terminal equali
 :math:`x_{N-1,i} = x^{target}_i` on chosen components.
 
 Each SCvx iteration linearises Φ and the :math:`c_j` about the current iterate,
-adds virtual controls :math:`\nu_k` and slacks :math:`s_{jk} ≥ 0` penalised by
-:math:`\lambda(\sum\|\nu_k\|_1 + \sum s_{jk})`, bounds the step by an L∞ trust region
+adds virtual controls :math:`\nu_k`, slacks :math:`s_{jk} ≥ 0` and a terminal
+slack :math:`s_f`, penalised by :math:`\lambda(\sum\|\nu_k\|_1 + \sum s_{jk} + \|s_f\|_1)`, bounds the step by an L∞ trust region
 (in the variables normalised by ``state_scale``, ``control_scale`` and the initial
 final time), and accepts or rejects the step by the ratio of actual to predicted
 decrease of the penalised cost.
@@ -350,9 +350,18 @@ class _Evaluator:
             out.append(np.maximum(vals - c.upper, 0.0) / scale)
         return np.array(out) if out else np.zeros((0, len(X)))
 
+    def terminal_violation(self, X):
+        if not len(self.p.terminal_indices):
+            return np.zeros(0)
+        idx = list(self.p.terminal_indices)
+        return np.abs(X[-1, idx] - np.asarray(self.p.terminal_values, float)) / self.xs[idx]
+
+    def violation(self, X):
+        return max(float(self.path_violation(X).max(initial=0.0)), float(self.terminal_violation(X).max(initial=0.0)))
+
     def penalised(self, X, U, tf, penalty):
         return self.cost(X, U, tf) + penalty * (
-            np.abs(self.defects(X, U, tf)).sum() + self.path_violation(X).sum()
+            np.abs(self.defects(X, U, tf)).sum() + self.path_violation(X).sum() + self.terminal_violation(X).sum()
         )
 
 
@@ -420,7 +429,11 @@ def _build_subproblem(problem, xs, us, tf0):
         cons.append(sum(cp.multiply(G[i], X[:, i]) for i in range(n)) <= e + s)
     if len(problem.terminal_indices):
         idx = list(problem.terminal_indices)
-        cons.append(X[N - 1, idx] == np.asarray(problem.terminal_values, float) / xs[idx])
+        # Exact L1 penalty on the terminal miss, so that a subproblem whose trust region
+        # does not yet reach the target stays feasible.
+        terminal_slack = cp.Variable(len(idx))
+        slacks.append(cp.abs(terminal_slack))
+        cons.append(X[N - 1, idx] == np.asarray(problem.terminal_values, float) / xs[idx] + terminal_slack)
     if problem.u_lower is not None:
         cons.append(U >= (np.asarray(problem.u_lower, float) / us)[None, :])
     if problem.u_upper is not None:
@@ -570,7 +583,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
         actual = phi - phi_new
         ratio = actual / predicted if predicted > 0 else 1.0
         defect = float(np.abs(ev.defects(Xn, Un, tfn)).max())
-        viol = float(ev.path_violation(Xn).max(initial=0.0))
+        viol = ev.violation(Xn)
         accepted = ratio > 0.0 or predicted <= 0
         history.append(dict(iteration=iteration, cost=ev.cost(Xn, Un, tfn), penalised=phi_new, defect=defect,
                             violation=viol, radius=radius, ratio=ratio, accepted=accepted))
@@ -584,7 +597,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
         elif ratio > 0.7:
             radius = min(radius * 2.0, options.max_trust_radius)
         feasible = (float(np.abs(ev.defects(Xbar, Ubar, tf)).max()) <= options.feasibility_tolerance
-                    and float(ev.path_violation(Xbar).max(initial=0.0)) <= options.feasibility_tolerance)
+                    and ev.violation(Xbar) <= options.feasibility_tolerance)
         if small and feasible:
             converged, status = True, "converged"
             break
@@ -594,11 +607,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
     defect = float(np.abs(ev.defects(Xbar, Ubar, tf)).max())
     # Re-simulate under the optimal controls so the reference is exactly a rollout.
     X = _shoot(sys, x0, Ubar, tf, N)
-    viol = float(ev.path_violation(X).max(initial=0.0))
-    if len(problem.terminal_indices):
-        idx = list(problem.terminal_indices)
-        term = np.abs(X[-1, idx] - np.asarray(problem.terminal_values, float)) / xs[idx]
-        viol = max(viol, float(term.max()))
+    viol = ev.violation(X)
     t = np.linspace(0.0, tf, N)
     traj = Trajectory(t=t, x=X, u=np.vstack([Ubar, Ubar[-1:]]))
     elapsed = time.perf_counter() - start

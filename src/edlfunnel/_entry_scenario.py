@@ -1,0 +1,420 @@
+r"""The MSL entry scenario of the paper's "Simulation Results": reference, TVLQR, sets.
+
+When to use what
+----------------
+* :func:`msl_entry` is what the funnel chapters call: it loads the cached optimised
+  reference (``data/msl_reference.npz``, loads in milliseconds), computes TVLQR along
+  it and returns a :class:`~edlfunnel.funnel.FunnelProblem` in the **scaled**
+  coordinates of :class:`~edlfunnel.models.entry.EntryScaling`.
+* :func:`compute_msl_reference` re-runs the trajectory optimisation (≈ 10-30 s) from an
+  :class:`MSLEntrySpec`; :func:`save_msl_reference` writes the cache.
+* :func:`msl_comparison_table` sets a trajectory's key numbers beside MSL as flown.
+
+The reference
+-------------
+Entry interface at 125 km altitude, planet-relative V = 5.845 km/s, γ = −15.474°,
+heading east from (0°, 0°). Parachute deploy at 10 km altitude, 632 km downrange and
+8 km crossrange (north). Free final time (SCvx time dilation on a fixed 121-knot grid,
+one RK4 step per interval). Control: bank angle σ with |σ| ≤ 150° and bank rate
+|σ̇| ≤ 20°/s (of the order of MSL's bank-reversal rate). Path constraints at every knot:
+stagnation-point heat rate (Sutton–Graves, r_n = 1.1 m) ≤ 70 W/cm² and sensed
+deceleration ≤ 13 Earth g; both are stated design limits of this study (MSL's
+aeroheating margins were set at the shoulder, well above the stagnation-point value;
+13 g keeps the load inside MSL's 10-15 g flown range). Cost (eq. (trajopt_cost)):
+:math:`\tfrac12\sum_k (\Delta\sigma_k/0.5°)^2 + \tfrac12\sum_k (\sigma_k / 90°)^2`, i.e.
+a smooth bank profile that flies as much lift up as the range target allows.
+
+TVLQR and sets (scaled coordinates)
+-----------------------------------
+Bryson weights Q = diag(1/δx²) with δx = (1 km, 1 km, 1 km, 10 m/s, 0.5°, 0.5°)
+(positions as arc lengths), R = 1/(30°)², Q_f = 10 Q, all converted to the scaled
+units. Initial set: axis-aligned ellipsoid with semi-axes 1 km (radius and both
+horizontal directions: ≈ 1.7 km in the worst corner), 3 m/s, 0.05° in γ and ψ. Disturbance
+set W over w = (w_ρ, w_V): semi-axes 0.2 (±20 % density) and 0.2 m/s² of along-track
+specific force (unmodelled winds/drag, ≈ 5 % of Mars surface gravity), scaled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .ellipsoids import Ellipsoid
+from .funnel.problem import FunnelProblem
+from .lqr import tvlqr
+from .models.entry import EntryModel, entry_outputs, entry_profile, entry_state, entry_system
+from .trajectory import Trajectory, rollout
+from .trajopt import PathConstraint, TrajOptOptions, TrajOptProblem, solve_trajopt
+
+__all__ = [
+    "MSLEntrySpec",
+    "MSL_AS_FLOWN",
+    "msl_entry",
+    "compute_msl_reference",
+    "load_msl_reference",
+    "save_msl_reference",
+    "msl_comparison_table",
+    "target_state",
+]
+
+_DATA_FILE = "msl_reference.npz"
+
+#: MSL as flown (Way et al., AAS 13-420, 2013; cite Way2013): entry-to-parachute time,
+#: peak sensed deceleration, speed at parachute deploy.
+MSL_AS_FLOWN = {
+    "entry_to_parachute_s": (260.0, 290.0),
+    "peak_deceleration_g": (10.0, 15.0),
+    "parachute_speed_mps": (300.0, 500.0),
+}
+
+
+@dataclass(frozen=True)
+class MSLEntrySpec:
+    """Entry interface, parachute target, limits and transcription of the MSL reference.
+
+    All quantities SI (m, m/s, rad, W/m², s). See the module docstring for sources.
+    """
+
+    entry_altitude: float = 125e3
+    entry_speed: float = 5845.0
+    entry_flight_path: float = math.radians(-15.474)
+    entry_heading: float = 0.0
+    target_altitude: float = 10e3
+    target_downrange: float = 632e3
+    target_crossrange: float = 8e3
+    heat_rate_max: float = 70e4
+    g_load_max: float = 13.0
+    bank_max: float = math.radians(150.0)
+    bank_rate_max: float = math.radians(20.0)
+    num_knots: int = 121
+    bank_rate_weight: float = 1.0 / math.radians(0.5) ** 2
+    bank_weight: float = 1.0 / math.radians(90.0) ** 2
+    model: EntryModel = field(default_factory=EntryModel)
+
+    def __post_init__(self):
+        for name in ("entry_altitude", "entry_speed", "target_altitude", "heat_rate_max", "g_load_max",
+                     "bank_max", "bank_rate_max"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and non-negative, got {value}")
+        for name in ("entry_flight_path", "entry_heading", "target_downrange", "target_crossrange"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite")
+        if self.target_altitude >= self.entry_altitude:
+            raise ValueError("target_altitude must be below entry_altitude")
+        if int(self.num_knots) != self.num_knots or self.num_knots < 3:
+            raise ValueError(f"num_knots must be an integer >= 3, got {self.num_knots}")
+        if not self.model.scaled:
+            raise ValueError("model must be scaled (the optimiser and the funnels work in scaled units)")
+
+    def initial_state(self):
+        """Entry-interface state in scaled coordinates."""
+        return entry_state(self.entry_altitude, self.entry_speed, self.entry_flight_path,
+                           self.entry_heading, model=self.model)
+
+
+def target_state(spec):
+    """(r, θ, φ) of the parachute target, scaled, from downrange/crossrange on the entry great circle."""
+    radius = spec.model.planet.radius
+    x0 = spec.initial_state()
+    th0, ph0, psi0 = x0[1], x0[2], x0[5]
+    p0 = np.array([np.cos(ph0) * np.cos(th0), np.cos(ph0) * np.sin(th0), np.sin(ph0)])
+    east = np.array([-np.sin(th0), np.cos(th0), 0.0])
+    north = np.array([-np.sin(ph0) * np.cos(th0), -np.sin(ph0) * np.sin(th0), np.cos(ph0)])
+    d0 = np.cos(psi0) * east + np.sin(psi0) * north
+    normal = np.cross(p0, d0)
+    a, c = spec.target_downrange / radius, spec.target_crossrange / radius
+    p = np.cos(c) * (np.cos(a) * p0 + np.sin(a) * d0) + np.sin(c) * normal
+    r = (radius + spec.target_altitude) / spec.model.scaling.length
+    return np.array([r, np.arctan2(p[1], p[0]), np.arcsin(p[2])])
+
+
+def _constant_bank_flight(spec, bank, system, x0, horizon=1.0, steps=2000):
+    """Fly constant bank to the target altitude: (final time, downrange, crossrange) or None."""
+    model = spec.model
+    t = np.linspace(0.0, horizon, steps + 1)
+    h_target = (spec.model.planet.radius + spec.target_altitude) / model.scaling.length
+    traj = _rollout_until(system, x0, t, bank, h_target)
+    if traj is None:
+        return None
+    prof = entry_profile(traj, model)
+    return traj.t[-1], prof.downrange_km.iloc[-1] * 1e3, prof.crossrange_km.iloc[-1] * 1e3
+
+
+def _rollout_until(system, x0, t, bank, r_stop):
+    from .trajectory import rk4_step
+
+    xs = [np.asarray(x0, float)]
+    u = np.array([bank])
+    for k in range(len(t) - 1):
+        h = t[k + 1] - t[k]
+        x_next = rk4_step(lambda s: system.f(s, u), xs[-1], h)
+        if x_next[0] <= r_stop:
+            # linear interpolation of the crossing time in r
+            frac = (xs[-1][0] - r_stop) / (xs[-1][0] - x_next[0])
+            t_cross = t[k] + frac * h
+            x_cross = rk4_step(lambda s: system.f(s, u), xs[-1], frac * h)
+            xs.append(x_cross)
+            times = np.append(t[: k + 1], t_cross)
+            return Trajectory(times, np.array(xs), np.full((len(xs), 1), bank))
+        xs.append(x_next)
+    return None
+
+
+def _initial_guess(spec, system, x0):
+    """Constant-bank guess matching the target downrange (bisection on |σ|)."""
+    sign = -1.0 if spec.target_crossrange >= 0 else 1.0  # σ < 0 turns left (north when heading east)
+    lift_up = _constant_bank_flight(spec, 0.0, system, x0)
+    lift_down = _constant_bank_flight(spec, sign * spec.bank_max, system, x0)
+    if lift_up is None or lift_down is None:
+        raise ValueError("target_altitude is not reached within 956 s of flight at constant bank")
+    if not lift_down[1] <= spec.target_downrange <= lift_up[1]:
+        raise ValueError(
+            f"target_downrange = {spec.target_downrange / 1e3:.1f} km is unreachable: constant-bank "
+            f"flights reach {spec.target_downrange and lift_down[1] / 1e3:.1f}-{lift_up[1] / 1e3:.1f} km"
+        )
+    lo, hi = 0.0, spec.bank_max
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        tf, down, _ = _constant_bank_flight(spec, sign * mid, system, x0)
+        lo, hi = (mid, hi) if down > spec.target_downrange else (lo, mid)
+    bank = sign * 0.5 * (lo + hi)
+    tf, _, _ = _constant_bank_flight(spec, bank, system, x0)
+    t = np.linspace(0.0, tf, spec.num_knots)
+    return rollout(system, x0, t, np.full((spec.num_knots, 1), bank))
+
+
+def _path_constraint(model, key, upper, name):
+    def function(x):
+        values, grads = entry_outputs(model, x, gradient=True)
+        return values[key], grads[key]
+
+    return PathConstraint(name=name, function=function, upper=upper)
+
+
+def compute_msl_reference(spec=MSLEntrySpec(), options=None, verbose=False):
+    """Optimise the MSL reference trajectory (SCvx, see :mod:`edlfunnel.trajopt`).
+
+    Parameters
+    ----------
+    spec : MSLEntrySpec
+    options : TrajOptOptions, optional
+    verbose : bool
+        Print one log line per SCvx iteration.
+
+    Returns
+    -------
+    TrajOptResult
+        Trajectory in scaled coordinates of ``spec.model``.
+
+    Raises
+    ------
+    ValueError
+        If the target downrange is outside what constant-bank flights reach
+        (``target_downrange`` unreachable), or if the optimiser does not reach a feasible
+        trajectory (terminal miss or constraint violation above tolerance).
+    """
+    model = spec.model
+    system = entry_system(model)
+    x0 = spec.initial_state()
+    guess = _initial_guess(spec, system, x0)
+    tf = guess.t[-1]
+    scale = model.scaling
+    km = 1e3 / scale.length
+    problem = TrajOptProblem(
+        system=system,
+        x0=x0,
+        num_knots=spec.num_knots,
+        final_time=tf,
+        final_time_bounds=(0.5 * tf, 1.5 * tf),
+        R=np.array([[spec.bank_weight]]),
+        R_rate=np.array([[spec.bank_rate_weight]]),
+        u_lower=np.array([-spec.bank_max]),
+        u_upper=np.array([spec.bank_max]),
+        rate_max=np.array([spec.bank_rate_max * scale.time]),
+        terminal_indices=(0, 1, 2),
+        terminal_values=target_state(spec),
+        path_constraints=(
+            _path_constraint(model, "heat_rate", spec.heat_rate_max, "heat_rate"),
+            _path_constraint(model, "g_load", spec.g_load_max, "g_load"),
+        ),
+        state_scale=np.array([10 * km, 100 * km, 100 * km, 300.0 / scale.speed, math.radians(3.0), math.radians(5.0)]),
+        control_scale=np.array([math.radians(30.0)]),
+    )
+    options = options or TrajOptOptions(trust_radius=2.0, penalty=1e3, max_iterations=80, verbose=verbose,
+                                        tolerance=1e-8, feasibility_tolerance=1e-6)
+    if verbose and not options.verbose:
+        options = dataclasses.replace(options, verbose=True)
+    result = solve_trajopt(problem, guess, options)
+    if result.report.constraint_violation > 1e-3:
+        raise ValueError(
+            f"the MSL target is unreachable under the stated limits or the optimiser failed: "
+            f"normalised violation {result.report.constraint_violation:.3g} ({result.report.status})"
+        )
+    return result
+
+
+def _data_path():
+    return resources.files("edlfunnel").joinpath("data").joinpath(_DATA_FILE)
+
+
+def save_msl_reference(result, spec=MSLEntrySpec(), path=None):
+    """Write a :func:`compute_msl_reference` result to ``path`` (default the package cache)."""
+    path = Path(str(_data_path())) if path is None else Path(path)
+    report = result.report
+    meta = {
+        "spec": {k: v for k, v in dataclasses.asdict(spec).items() if k != "model"},
+        "model": repr(spec.model),
+        "method": report.method,
+        "status": report.status,
+        "iterations": report.iterations,
+        "cost": report.cost,
+        "constraint_violation": report.constraint_violation,
+        "time_s": report.time_s,
+    }
+    traj = result.trajectory
+    np.savez_compressed(path, t=traj.t, x=traj.x, u=traj.u, meta=json.dumps(meta))
+    return path
+
+
+def load_msl_reference(path=None):
+    """The cached MSL reference: (Trajectory in scaled coordinates, metadata dict).
+
+    Examples
+    --------
+    >>> ref, meta = load_msl_reference()
+    >>> ref.n_knots, meta["spec"]["target_downrange"]
+    (121, 632000.0)
+    """
+    source = _data_path() if path is None else Path(path)
+    with resources.as_file(source) if path is None else _nullcontext(source) as file:
+        with np.load(file) as data:
+            traj = Trajectory(data["t"], data["x"], data["u"])
+            meta = json.loads(str(data["meta"]))
+    return traj, meta
+
+
+class _nullcontext:
+    def __init__(self, value):
+        self.value = value
+
+    def __enter__(self):
+        return self.value
+
+    def __exit__(self, *exc):
+        return False
+
+
+def msl_entry(
+    reference=None,
+    state_tolerance=(1e3, 1e3, 1e3, 10.0, math.radians(0.5), math.radians(0.5)),
+    bank_tolerance=math.radians(30.0),
+    final_weight=10.0,
+    initial_deviation=(1e3, 1e3, 1e3, 3.0, math.radians(0.05), math.radians(0.05)),
+    disturbance_bounds=(0.2, 0.2),
+    model=None,
+):
+    """The Mars entry funnel problem of the paper (MSL reference, TVLQR, uncertainty sets).
+
+    Parameters
+    ----------
+    reference : Trajectory, optional
+        Reference in scaled coordinates (default the cached optimised one).
+    state_tolerance : tuple of 6 float
+        Bryson tolerances δx (m for r and for the arc lengths R·θ, R·φ; m/s; rad, rad):
+        Q = diag(1/δx²) in scaled units.
+    bank_tolerance : float
+        rad; R = 1/δσ².
+    final_weight : float
+        Q_f = final_weight · Q.
+    initial_deviation : tuple of 6 float
+        Semi-axes of the initial ellipsoid (same units as ``state_tolerance``).
+    disturbance_bounds : tuple of 2 float
+        Semi-axes of W: relative density error, along-track specific force (m/s²).
+    model : EntryModel, optional
+        Default the model the cached reference was computed with.
+
+    Returns
+    -------
+    FunnelProblem
+        System, reference, P and K in scaled coordinates (see
+        :class:`~edlfunnel.models.entry.EntryScaling`).
+
+    Raises
+    ------
+    ValueError
+        If a tolerance or semi-axis is not positive and finite.
+
+    Examples
+    --------
+    >>> problem = msl_entry()
+    >>> problem.P.shape, problem.K.shape, problem.disturbance_set.dim
+    ((121, 6, 6), (121, 1, 6), 2)
+    """
+    model = EntryModel() if model is None else model
+    scale = model.scaling
+    arrays = {}
+    for name, value, size in (("state_tolerance", state_tolerance, 6), ("initial_deviation", initial_deviation, 6),
+                              ("disturbance_bounds", disturbance_bounds, 2)):
+        a = np.asarray(value, float)
+        if a.shape != (size,) or not np.all(np.isfinite(a)) or np.any(a <= 0):
+            raise ValueError(f"{name} must be {size} positive finite numbers, got {value}")
+        arrays[name] = a
+    for name, value in (("bank_tolerance", bank_tolerance), ("final_weight", final_weight)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value}")
+    if reference is None:
+        reference, _ = load_msl_reference()
+    system = entry_system(model)
+    # Tolerances to scaled units: r by R, arc lengths R·θ and R·φ to angles, V by √(μ/R).
+    to_scaled = np.array([1 / scale.length, 1 / model.planet.radius, 1 / model.planet.radius,
+                          1 / scale.speed, 1.0, 1.0])
+    dx = arrays["state_tolerance"] * to_scaled
+    Q = np.diag(1.0 / dx**2)
+    R = np.array([[1.0 / bank_tolerance**2]])
+    P, K = tvlqr(system, reference, Q, R, final_weight * Q)
+    semi = arrays["initial_deviation"] * to_scaled
+    initial_set = Ellipsoid(np.diag(2.0 / semi**2))
+    w_semi = scale.disturbance_to_scaled(arrays["disturbance_bounds"])
+    disturbance_set = Ellipsoid(np.diag(2.0 / w_semi**2))
+    return FunnelProblem(system, reference, P, K, initial_set, disturbance_set)
+
+
+def msl_comparison_table(profile):
+    """Key numbers of an entry profile beside MSL as flown (Way2013).
+
+    Parameters
+    ----------
+    profile : pandas.DataFrame
+        From :func:`~edlfunnel.models.entry.entry_profile`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Rows: entry-to-parachute time (s), peak deceleration (Earth g), parachute-deploy
+        speed (m/s), peak heat rate (W/cm²), heat load (J/cm²), downrange and crossrange
+        (km); columns ``this reference`` and ``MSL as flown (Way2013)``.
+    """
+    flown = MSL_AS_FLOWN
+    rows = [
+        ("entry to parachute (s)", profile.time_s.iloc[-1] - profile.time_s.iloc[0],
+         "%g-%g" % flown["entry_to_parachute_s"]),
+        ("peak deceleration (Earth g)", profile.g_load.max(), "%g-%g" % flown["peak_deceleration_g"]),
+        ("speed at 10 km (m/s)", 1e3 * profile.speed_kmps.iloc[-1], "a few hundred"),
+        ("peak stagnation heat rate (W/cm²)", profile.heat_rate_W_cm2.max(), "-"),
+        ("heat load (J/cm²)", profile.heat_load_J_cm2.iloc[-1], "-"),
+        ("downrange (km)", profile.downrange_km.iloc[-1], "-"),
+        ("crossrange (km)", profile.crossrange_km.iloc[-1], "-"),
+    ]
+    return pd.DataFrame(
+        {"this reference": [round(float(r[1]), 2) for r in rows], "MSL as flown (Way2013)": [r[2] for r in rows]},
+        index=[r[0] for r in rows],
+    )
