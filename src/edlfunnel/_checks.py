@@ -33,7 +33,7 @@ def as_generator(seed):
 
     Examples
     --------
-    >>> as_generator(3).integers(10) == as_generator(3).integers(10)
+    >>> bool(as_generator(3).integers(10) == as_generator(3).integers(10))
     True
     """
     if isinstance(seed, np.random.Generator):

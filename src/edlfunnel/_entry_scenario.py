@@ -137,59 +137,77 @@ def target_state(spec):
     return np.array([r, np.arctan2(p[1], p[0]), np.arcsin(p[2])])
 
 
-def _constant_bank_flight(spec, bank, system, x0, horizon=1.0, steps=2000):
-    """Fly constant bank to the target altitude: (final time, downrange, crossrange) or None."""
+def _banked_controls(bank, reversal, t, rate):
+    """|σ| = bank with one rate-limited reversal from −sign to +sign at ``reversal`` (scaled time)."""
+    ramp = np.clip((t - reversal) * rate / (2 * abs(bank)) + 0.5, 0.0, 1.0) if bank else np.zeros_like(t)
+    return bank * (1.0 - 2.0 * ramp)
+
+
+def _fly(spec, system, x0, bank, reversal=np.inf, horizon=1.0, steps=2000):
+    """Fly a bank profile to the target altitude: (trajectory, downrange, crossrange) or None."""
     model = spec.model
     t = np.linspace(0.0, horizon, steps + 1)
-    h_target = (spec.model.planet.radius + spec.target_altitude) / model.scaling.length
-    traj = _rollout_until(system, x0, t, bank, h_target)
+    rate = spec.bank_rate_max * model.scaling.time
+    u = _banked_controls(bank, reversal, t, rate)
+    r_stop = (model.planet.radius + spec.target_altitude) / model.scaling.length
+    traj = _rollout_until(system, x0, t, u, r_stop)
     if traj is None:
         return None
     prof = entry_profile(traj, model)
-    return traj.t[-1], prof.downrange_km.iloc[-1] * 1e3, prof.crossrange_km.iloc[-1] * 1e3
+    return traj, prof.downrange_km.iloc[-1] * 1e3, prof.crossrange_km.iloc[-1] * 1e3
 
 
-def _rollout_until(system, x0, t, bank, r_stop):
+def _rollout_until(system, x0, t, u, r_stop):
     from .trajectory import rk4_step
 
     xs = [np.asarray(x0, float)]
-    u = np.array([bank])
     for k in range(len(t) - 1):
         h = t[k + 1] - t[k]
-        x_next = rk4_step(lambda s: system.f(s, u), xs[-1], h)
+        uk = np.array([u[k]])
+        x_next = rk4_step(lambda s: system.f(s, uk), xs[-1], h)
         if x_next[0] <= r_stop:
-            # linear interpolation of the crossing time in r
-            frac = (xs[-1][0] - r_stop) / (xs[-1][0] - x_next[0])
-            t_cross = t[k] + frac * h
-            x_cross = rk4_step(lambda s: system.f(s, u), xs[-1], frac * h)
-            xs.append(x_cross)
-            times = np.append(t[: k + 1], t_cross)
-            return Trajectory(times, np.array(xs), np.full((len(xs), 1), bank))
+            frac = (xs[-1][0] - r_stop) / (xs[-1][0] - x_next[0])  # linear in r
+            xs.append(rk4_step(lambda s: system.f(s, uk), xs[-1], frac * h))
+            times = np.append(t[: k + 1], t[k] + frac * h)
+            return Trajectory(times, np.array(xs), np.append(u[: k + 1], u[k])[:, None])
         xs.append(x_next)
     return None
 
 
 def _initial_guess(spec, system, x0):
-    """Constant-bank guess matching the target downrange (bisection on |σ|)."""
-    sign = -1.0 if spec.target_crossrange >= 0 else 1.0  # σ < 0 turns left (north when heading east)
-    lift_up = _constant_bank_flight(spec, 0.0, system, x0)
-    lift_down = _constant_bank_flight(spec, sign * spec.bank_max, system, x0)
+    """Bank-magnitude bisection on downrange, then one reversal placed by bisection on crossrange."""
+    sign = -1.0  # σ < 0 turns left (north when heading east), then reverse to σ > 0
+    lift_up = _fly(spec, system, x0, 0.0)
+    lift_down = _fly(spec, system, x0, spec.bank_max)
     if lift_up is None or lift_down is None:
-        raise ValueError("target_altitude is not reached within 956 s of flight at constant bank")
+        raise ValueError("target_altitude is not reached within 956 s of flight")
     if not lift_down[1] <= spec.target_downrange <= lift_up[1]:
         raise ValueError(
             f"target_downrange = {spec.target_downrange / 1e3:.1f} km is unreachable: constant-bank "
-            f"flights reach {spec.target_downrange and lift_down[1] / 1e3:.1f}-{lift_up[1] / 1e3:.1f} km"
+            f"flights reach {lift_down[1] / 1e3:.1f}-{lift_up[1] / 1e3:.1f} km"
         )
     lo, hi = 0.0, spec.bank_max
-    for _ in range(30):
+    for _ in range(25):
         mid = 0.5 * (lo + hi)
-        tf, down, _ = _constant_bank_flight(spec, sign * mid, system, x0)
-        lo, hi = (mid, hi) if down > spec.target_downrange else (lo, mid)
+        lo, hi = (mid, hi) if _fly(spec, system, x0, mid)[1] > spec.target_downrange else (lo, mid)
     bank = sign * 0.5 * (lo + hi)
-    tf, _, _ = _constant_bank_flight(spec, bank, system, x0)
+    traj, _, cross_none = _fly(spec, system, x0, bank)
+    tf = traj.t[-1]
+    _, _, cross_all = _fly(spec, system, x0, bank, reversal=0.0)
+    lo, hi = 0.0, tf  # reversal time: crossrange goes from cross_all (early) to cross_none (late)
+    if (cross_all - spec.target_crossrange) * (cross_none - spec.target_crossrange) < 0:
+        for _ in range(25):
+            mid = 0.5 * (lo + hi)
+            cross = _fly(spec, system, x0, bank, reversal=mid)[2]
+            lo, hi = (mid, hi) if (cross - spec.target_crossrange) * (cross_all - spec.target_crossrange) > 0 else (lo, mid)
+        reversal = 0.5 * (lo + hi)
+    else:
+        reversal = np.inf
+    traj, _, _ = _fly(spec, system, x0, bank, reversal=reversal)
+    tf = traj.t[-1]
     t = np.linspace(0.0, tf, spec.num_knots)
-    return rollout(system, x0, t, np.full((spec.num_knots, 1), bank))
+    u = _banked_controls(bank, reversal, t, spec.bank_rate_max * spec.model.scaling.time * 0.9)
+    return rollout(system, x0, t, u[:, None])
 
 
 def _path_constraint(model, key, upper, name):
@@ -246,7 +264,8 @@ def compute_msl_reference(spec=MSLEntrySpec(), options=None, verbose=False):
             _path_constraint(model, "heat_rate", spec.heat_rate_max, "heat_rate"),
             _path_constraint(model, "g_load", spec.g_load_max, "g_load"),
         ),
-        state_scale=np.array([10 * km, 100 * km, 100 * km, 300.0 / scale.speed, math.radians(3.0), math.radians(5.0)]),
+        state_scale=np.array([5 * km, 50 * km, 50 * km, 100.0 / scale.speed, math.radians(1.0), math.radians(3.0)]),
+        final_time_scale=0.05 * tf,
         control_scale=np.array([math.radians(30.0)]),
     )
     options = options or TrajOptOptions(trust_radius=2.0, penalty=1e3, max_iterations=80, verbose=verbose,

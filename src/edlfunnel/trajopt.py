@@ -78,6 +78,7 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+_DEBUG = False
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,8 @@ class TrajOptProblem:
     state_scale, control_scale : ndarray, optional
         Typical step sizes used to normalise the variables and the trust region
         (default ones).
+    final_time_scale : float, optional
+        The same for t_f (default the initial final time).
     """
 
     system: object
@@ -159,6 +162,7 @@ class TrajOptProblem:
     path_constraints: tuple = ()
     state_scale: np.ndarray | None = None
     control_scale: np.ndarray | None = None
+    final_time_scale: float | None = None
 
 
 @dataclass(frozen=True)
@@ -444,7 +448,7 @@ def _build_subproblem(problem, xs, us, tf0):
         for j in range(m):
             cons += [dU[:, j] <= step[j] * T, -dU[:, j] <= step[j] * T]
     if problem.final_time_bounds is None:
-        cons.append(T == 1.0)
+        cons.append(T == problem.final_time / tf0)
     else:
         lo, hi = problem.final_time_bounds
         cons += [T >= lo / tf0, T <= hi / tf0]
@@ -532,7 +536,11 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
         tf = float(np.asarray(initial_guess.t, float)[-1] - np.asarray(initial_guess.t, float)[0])
         if not tf > 0:
             raise ValueError("initial_guess.t must be increasing")
-    tf0 = tf
+        if problem.final_time_bounds is None and abs(tf - problem.final_time) > 1e-9 * problem.final_time:
+            raise ValueError("initial_guess.t must span the fixed final_time")
+    tf0 = tf if problem.final_time_scale is None else float(problem.final_time_scale)
+    if not tf0 > 0:
+        raise ValueError("final_time_scale must be positive")
     ev = _Evaluator(problem, xs, us)
     subproblem, (Xv, Uv, Tv), par = _build_subproblem(problem, xs, us, tf0)
     par["penalty"].value = options.penalty
@@ -579,6 +587,11 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
         Un = Uv.value * us
         tfn = float(Tv.value) * tf0
         predicted = phi - subproblem.value
+        if _DEBUG:
+            nu_val = subproblem.variables()
+            print("DEBUG", {v.name(): float(np.abs(v.value).sum()) for v in subproblem.variables()},
+                  "actual defect sum", float(np.abs(ev.defects(Xn, Un, tfn)).sum()),
+                  "term", ev.terminal_violation(Xn), "tf", tfn, "T", float(Tv.value))
         phi_new = ev.penalised(Xn, Un, tfn, options.penalty)
         actual = phi - phi_new
         ratio = actual / predicted if predicted > 0 else 1.0
