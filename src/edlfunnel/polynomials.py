@@ -28,6 +28,7 @@ __all__ = [
     "monomial_exponents",
     "evaluate_basis",
     "PolynomialMap",
+    "TruncatedAlgebra",
 ]
 
 BASIS_FAMILIES = ("monomial", "hermite")
@@ -226,6 +227,19 @@ class PolynomialMap:
             jac += partial / math.factorial(j - 1)
         return jac
 
+    def hessian(self, points):
+        """Second derivative of p at many points, shape (M, n_out, q, q)."""
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        hess = np.zeros((points.shape[0], self.n_out, self.n_vars, self.n_vars))
+        for j in range(2, self.degree + 1):
+            partial = np.broadcast_to(self.tensors[j], (points.shape[0],) + self.tensors[j].shape)
+            if j >= 3:
+                partial = np.einsum("...i,mi->m...", self.tensors[j], points)
+            for _ in range(j - 3):
+                partial = np.einsum("m...i,mi->m...", partial, points)
+            hess += partial / math.factorial(j - 2)
+        return hess
+
     def to_monomials(self):
         """Monomial coefficients of the map.
 
@@ -244,3 +258,172 @@ class PolynomialMap:
             factor = np.prod([math.factorial(a) for a in alpha])
             coefficients[:, col] = self.tensors[j][(slice(None),) + index] / factor
         return exponents, coefficients
+
+
+class TruncatedAlgebra:
+    """Arithmetic on polynomials in q variables truncated at degree r (jets).
+
+    A polynomial is an array of coefficients over :func:`monomial_exponents` ``(q, r)``
+    (last axis of length T). Products drop every term of degree above r, which is how a
+    composition of Taylor expansions is itself expanded to order r.
+
+    Parameters
+    ----------
+    n_vars : int
+        q.
+    order : int
+        r.
+
+    Examples
+    --------
+    (1 + y)² truncated at degree 1 is 1 + 2y:
+
+    >>> jets = TruncatedAlgebra(1, 1)
+    >>> one_plus_y = np.array([1.0, 1.0])
+    >>> jets.multiply(one_plus_y, one_plus_y)
+    array([1., 2.])
+    """
+
+    def __init__(self, n_vars, order):
+        self.n_vars, self.order = int(n_vars), int(order)
+        self.exponents = monomial_exponents(self.n_vars, self.order)
+        index = {tuple(alpha): i for i, alpha in enumerate(self.exponents)}
+        degrees = self.exponents.sum(axis=1)
+        left, right, target = [], [], []
+        for i, alpha in enumerate(self.exponents):
+            for j, beta in enumerate(self.exponents):
+                if degrees[i] + degrees[j] <= self.order:
+                    left.append(i)
+                    right.append(j)
+                    target.append(index[tuple(alpha + beta)])
+        self._left, self._right = np.array(left), np.array(right)
+        self._scatter = np.zeros((len(target), len(self.exponents)))
+        self._scatter[np.arange(len(target)), target] = 1.0
+
+    @property
+    def size(self):
+        """Number of coefficients T."""
+        return self.exponents.shape[0]
+
+    def variable(self, i):
+        """The coefficients of the polynomial y_i."""
+        coefficients = np.zeros(self.size)
+        coefficients[1 + i] = 1.0
+        return coefficients
+
+    def multiply(self, a, b):
+        """Truncated product of coefficient arrays a, b (..., T), broadcast over leading axes."""
+        return (a[..., self._left] * b[..., self._right]) @ self._scatter
+
+    def compose(self, outer, inner):
+        """``outer(inner(y))`` truncated at degree r.
+
+        Parameters
+        ----------
+        outer : PolynomialMap
+            In ``outer.n_vars`` variables.
+        inner : ndarray, shape (outer.n_vars, T)
+            One truncated polynomial per variable of ``outer``.
+
+        Returns
+        -------
+        ndarray, shape (outer.n_out, T)
+        """
+        inner = np.asarray(inner, dtype=float)
+        result = np.zeros((outer.n_out, self.size))
+        result[:, 0] = outer.tensors[0]
+        for j in range(1, outer.degree + 1):
+            # D_j[inner, ..., inner]: contract the last index linearly, then multiply in the rest.
+            partial = np.tensordot(outer.tensors[j], inner, axes=([j], [0]))  # (n_out, q,..,q, T)
+            for _ in range(j - 1):
+                partial = self.multiply(partial, inner[(None,) * (partial.ndim - 2)]).sum(axis=-2)
+            result += partial / math.factorial(j)
+        return result
+
+    def evaluate(self, coefficients, points):
+        """Evaluate coefficient arrays (n_out, T) at points (M, q); returns (M, n_out)."""
+        return evaluate_basis(points, self.exponents) @ np.asarray(coefficients).T
+
+
+def monomial_index(exponents, query):
+    """Row of every query exponent in an exponent table.
+
+    Parameters
+    ----------
+    exponents : ndarray of int, shape (T, q)
+        Distinct exponent vectors (any order).
+    query : ndarray of int, shape (..., q)
+
+    Returns
+    -------
+    index : ndarray of int, shape (...)
+        ``exponents[index[...]] == query[...]``.
+
+    Raises
+    ------
+    ValueError
+        If a query exponent is not in the table.
+
+    Examples
+    --------
+    >>> monomial_index(monomial_exponents(2, 2), np.array([[1, 1], [0, 0]])).tolist()
+    [4, 0]
+    """
+    exponents = np.asarray(exponents, dtype=np.int64)
+    query = np.asarray(query, dtype=np.int64)
+    if exponents.ndim != 2 or query.shape[-1] != exponents.shape[1]:
+        raise ValueError(f"query must have last dimension {exponents.shape[1]}, got shape {query.shape}")
+    # Encode each exponent vector as one integer in base (largest power + 1), then search.
+    base = int(max(exponents.max(initial=0), query.max(initial=0))) + 1
+    weights = base ** np.arange(exponents.shape[1], dtype=np.int64)
+    codes = exponents @ weights
+    order = np.argsort(codes)
+    wanted = query @ weights
+    position = np.clip(np.searchsorted(codes[order], wanted), 0, codes.size - 1)
+    index = order[position]
+    if codes.size == 0 or np.any(codes[index] != wanted):
+        raise ValueError("a query exponent is not in the exponent table")
+    return index
+
+
+def polynomial_product(first, second, exponents=None):
+    """Monomial coefficients of a product (or an inner product) of two polynomials.
+
+    Parameters
+    ----------
+    first, second : tuple (exponents, coefficients)
+        Polynomials in the same q variables: exponents of shape (T_a, q) and (T_b, q),
+        coefficients of shape (T_a,) and (T_b,), or stacked (k, T_a) and (k, T_b) for
+        vector polynomials a, b of length k, as :meth:`PolynomialMap.to_monomials` returns.
+    exponents : ndarray of int, shape (T, q), optional
+        Exponent table of the result; default :func:`monomial_exponents` up to the sum of
+        the two largest degrees. It must contain every exponent of the product.
+
+    Returns
+    -------
+    exponents : ndarray of int, shape (T, q)
+    coefficients : ndarray, shape (T,)
+        Of a · b for scalar polynomials, of the inner product Σ_i a_i b_i for stacked ones.
+
+    Examples
+    --------
+    (1 + y0)(y0 − y1) = y0 − y1 + y0² − y0 y1:
+
+    >>> e = monomial_exponents(2, 1)
+    >>> polynomial_product((e, np.array([1., 1., 0.])), (e, np.array([0., 1., -1.])))[1].tolist()
+    [0.0, 1.0, -1.0, 1.0, -1.0, 0.0]
+    """
+    exp_a, coef_a = np.asarray(first[0], dtype=np.int64), np.atleast_2d(np.asarray(first[1], dtype=float))
+    exp_b, coef_b = np.asarray(second[0], dtype=np.int64), np.atleast_2d(np.asarray(second[1], dtype=float))
+    if exp_a.shape[1] != exp_b.shape[1]:
+        raise ValueError(f"the polynomials have {exp_a.shape[1]} and {exp_b.shape[1]} variables")
+    if coef_a.shape != (coef_a.shape[0], exp_a.shape[0]) or coef_b.shape != (coef_a.shape[0], exp_b.shape[0]):
+        raise ValueError("coefficients must have shape (T,) or (k, T) matching their exponents, with equal k")
+    if exponents is None:
+        degree = int(exp_a.sum(axis=1).max(initial=0) + exp_b.sum(axis=1).max(initial=0))
+        exponents = monomial_exponents(exp_a.shape[1], degree)
+    exponents = np.asarray(exponents, dtype=np.int64)
+    index = monomial_index(exponents, exp_a[:, None, :] + exp_b[None, :, :])  # (T_a, T_b)
+    products = np.einsum("ka,kb->ab", coef_a, coef_b)
+    coefficients = np.bincount(index.ravel(), weights=products.ravel(), minlength=exponents.shape[0])
+    return exponents, coefficients
