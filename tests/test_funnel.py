@@ -96,9 +96,11 @@ def test_too_few_samples_are_caught_by_the_fresh_sample_check():
     flagged = sampling_sos(problem, n_samples=hilbert - 8, max_rounds=0, on_failure="flag")
     assert not flagged.certified
     assert not flagged.diagnostics["certified"].iloc[1:].any()
-    # Re-solving with more samples repairs it.
+    # Re-solving with twice the samples repairs the first step, and the larger set is kept.
     repaired = sampling_sos(problem, n_samples=hilbert - 8, max_rounds=1)
-    assert repaired.certified and (repaired.diagnostics["rounds"].iloc[1:] == 1).all()
+    assert repaired.certified
+    assert repaired.diagnostics["rounds"].tolist() == [0, 1, 0, 0, 0, 0]
+    assert (repaired.diagnostics["samples"].iloc[1:] == 2 * (hilbert - 8)).all()
 
 
 def test_results_are_deterministic_given_a_seed():

@@ -1,38 +1,46 @@
-"""The sampling sum-of-squares funnel (paper Algorithm 1), with checked certificates.
+"""The sampling sum-of-squares funnel (paper Algorithm 1), forward and backward, with checked certificates.
 
-For every step k → k+1 the stage constraint of the paper's Appendix A,
+For every step k → k+1 the stage condition of :mod:`edlfunnel.funnel.stage` (the paper's
+Appendix A, or its discrete-time counterpart) must hold on the slice boundary B_k and for
+every disturbance in W. Divided by ρ_k and in whitened coordinates (B_k = S^{n−1} in z,
+W = unit ball in v) the certificate is the quotient-ring identity
 
-.. math::
-    \\rho_{k+1} \\ge g_k(\\bar x, w) = \\tfrac12 \\bar x^T P_{k+1} \\bar x
-        + \\Delta t\\, [f_k(x_k^* + \\bar x, w) - f_k(x_k^*, 0)]^T P_k \\bar x
-    \\quad \\forall \\bar x \\in B_k,\\ w \\in W,
+.. math:: \\beta_k - \\hat g_k(z, v) = b(z, v, s)^T Q_k\\, b(z, v, s), \\qquad Q_k \\succeq 0,
 
-(eq. stage_constraint_2) is certified by a quotient-ring SOS identity imposed on samples
-(eq. stage_constraint_final), with f_k the closed loop under K_k replaced by its Taylor
-polynomial of order r about (x*_k, 0).
+imposed on samples of a variety V (eq. stage_constraint_final), with ρ_{k+1} = β_k ρ_k
+going forward. The paper's multiplier (x̄ᵀx̄)^d becomes (zᵀz)^d ≡ 1 on the whitened
+samples; ``d`` therefore only raises the basis degree.
 
-Everything is done in whitened coordinates: P_k = C_k C_kᵀ and x̄ = √(2ρ_k) C_k⁻ᵀ z send
-B_k to the unit sphere, and w = √2 C_U⁻ᵀ v sends W to the unit ball, lifted to the
-sphere vᵀv + s² = 1. Dividing by ρ_k, the certificate is
+**Disturbance varieties.** ``disturbance_sampling="lifted"`` (default) certifies on
+V = S^{n−1} × S^p in (z, v, s), the ball lifted by a slack s with vᵀv + s² = 1: its
+projection on v is the whole ball, and the basis b contains s, so the certificate holds
+for every w in W without root finding (without s it would claim ĝ ≤ β for all v in R^p).
+The same samples then serve every knot. ``"paper"`` certifies on (S^{n−1} × ∂W) ∪
+{(z, v) : v ∈ O(z)}, sampled by rescaling and by Newton's method
+(:mod:`edlfunnel.funnel.disturbances`), knot by knot, as in the paper.
 
-.. math:: \\beta_k - \\hat g_k(z, v) = b(z, v, s)^T Q_k\\, b(z, v, s) \\ \\text{on}\\ S^{n-1}\\times S^p,
-    \\qquad \\rho_{k+1} = \\beta_k \\rho_k,
+**How many samples.** The identity has degree 2t; it holds on V as soon as it holds at
+HF_V(2t) generic points (the Hilbert function, computed as the rank of the evaluation
+matrix on a pool of points of V). The default sample count is ⌈1.5 · HF⌉; the rows are
+compressed to an independent set before the solve (:class:`~edlfunnel.funnel.sdp.GramSDP`),
+and the basis is reduced to its restriction to V (coordinate-ring reduction).
 
-so the same samples, the same basis b and the same constraint matrix serve every knot
-(:class:`~edlfunnel.funnel.sdp.GramSDP`). The paper's multiplier (x̄ᵀx̄)^d becomes
-(zᵀz)^d ≡ 1 on the samples; ``d`` therefore only raises the basis degree.
+**Checking and rounding.** After each solve the identity is evaluated on fresh samples
+never used in the solve. The residual e = β − ĝ − bᵀQ₊b (Q₊ the PSD part of Q) is a
+polynomial of degree ≤ 2t; its coefficients c on a set of monomials independent on V are
+fitted on the fresh samples, and since every coordinate is at most 1 in absolute value
+on V, |e| ≤ ‖c‖₁ there. The reported level is β + ‖c‖₁. If the fresh-sample residual
+exceeds ``tol``, the step is re-solved with twice the samples; a step that still fails
+raises :class:`CertificateError` (or is flagged with ``on_failure="flag"``), never
+silently returned as certified.
 
-After each solve the identity is checked on fresh samples never used in the solve. The
-residual e = β − ĝ − bᵀQ₊b (Q₊ the PSD part of Q) is a polynomial of degree ≤ 2t on the
-variety; its coefficients c in the standard-monomial basis (each bounded by 1 there) are
-fitted on the fresh samples, so |e| ≤ ‖c‖₁ on the whole variety, and the reported level
-is β + ‖c‖₁. If the fresh-sample residual exceeds the tolerance, the step is re-solved
-with more samples; a step that still fails raises :class:`CertificateError` (or is
-flagged, with ``on_failure="flag"``), never silently returned as certified.
+**Backward funnels.** Given a goal slice at the last knot, the largest ρ_k whose slice is
+certified to reach ρ_{k+1} is found by bisection on ρ_k (ĝ's terms of degree j scale like
+ρ_k^{j/2}), each trial one SDP with the same fixed matrix.
 
-Limits of the guarantee: the certificate is for the Taylor polynomial of f_k and for the
-first-order-in-Δt stage condition of the paper, not for the exact flow. The Monte Carlo
-solver and the falsifier measure what that leaves out.
+Limits of the guarantee: the certificate is for the Taylor polynomial of the dynamics, and
+with ``stage="paper"`` for a condition that is first order in Δt. :func:`monte_carlo` and
+:func:`~edlfunnel.funnel.falsifier.falsify` measure what that leaves out.
 """
 
 from __future__ import annotations
@@ -43,182 +51,211 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.linalg import eigh, qr
 
 from .._checks import as_generator
+from ..ellipsoids import Ellipsoid
 from ..polynomials import BASIS_FAMILIES, evaluate_basis, monomial_exponents
+from .disturbances import paper_disturbance_samples
 from .result import CertificateError, Funnel
 from .sdp import GramSDP
+from .stage import build_stages
 from .varieties import SphereProduct
 
-__all__ = ["sampling_sos", "SamplingSetup"]
+__all__ = ["sampling_sos", "SampleSet"]
 
-STAGES = ("paper",)
+DIRECTIONS = ("forward", "backward")
+DISTURBANCE_SAMPLING = ("lifted", "paper")
 FAILURE_MODES = ("raise", "flag")
 
 
 @dataclass(frozen=True)
-class SamplingSetup:
-    """The knot-independent part of the sampled certificate.
+class SampleSet:
+    """Samples of a variety V and the Gram basis restricted to it.
 
     Attributes
     ----------
-    variety : SphereProduct
-        S^{n−1} (× S^p with disturbances), coordinates (z, v, s).
-    degree : int
-        Gram basis degree t; the identity has degree 2t.
-    hilbert : int
-        HF of the variety at degree 2t (numerical rank), the minimum number of samples.
     samples : ndarray, shape (M, n_coords)
         Points where the identity is imposed.
     check_samples : ndarray, shape (M_check, n_coords)
         Fresh points for the a-posteriori check.
+    hilbert : int
+        HF_V(2t), the minimum number of samples.
     exponents : ndarray, shape (G, n_coords)
-        Exponents of the full basis of degree ≤ t.
+        Full basis of degree ≤ t.
     reduction : ndarray, shape (G, G_reduced)
-        Coordinate-ring reduction: b = basis(y) @ reduction drops directions that vanish on V.
+        b = basis(y) @ reduction spans the restriction of the basis to V.
     family : str
-        ``"monomial"`` or ``"hermite"``.
-    standard_values, standard_pinv : ndarray
-        Standard monomials of degree ≤ 2t at the check samples, and their pseudo-inverse,
-        to fit and bound residual polynomials.
+    fit_values, fit_pinv : ndarray
+        Monomials of degree ≤ 2t independent on V, at the check samples, and the
+        pseudo-inverse used to fit residual polynomials.
     """
 
-    variety: SphereProduct
-    degree: int
-    hilbert: int
     samples: np.ndarray
     check_samples: np.ndarray
+    hilbert: int
     exponents: np.ndarray
     reduction: np.ndarray
     family: str
-    standard_values: np.ndarray
-    standard_pinv: np.ndarray
+    fit_values: np.ndarray
+    fit_pinv: np.ndarray
 
     def basis(self, points):
         """Reduced Gram basis at points, shape (M, G_reduced)."""
         return evaluate_basis(points, self.exponents, self.family) @ self.reduction
 
     @classmethod
-    def build(cls, n, p, degree, family, n_samples, rng, hilbert=None):
-        """Sample the variety and reduce the basis (see :func:`sampling_sos` for the options).
+    def draw(cls, sampler, n_coords, degree, family, n_samples, rng, hilbert=None):
+        """Sample V with ``sampler(count, rng)`` (``count`` or more points of V) and prepare the basis.
 
-        ``n_samples`` is an absolute count when it is an int, and a multiple of the Hilbert
-        function value HF when it is a float.
+        ``n_samples`` is an absolute count when it is an int, and a multiple of HF when it
+        is a float.
         """
-        variety = SphereProduct((n,) + ((p + 1,) if p else ()))
-        if hilbert is None:
-            hilbert = variety.hilbert_function(2 * degree, seed=rng)
-        if isinstance(n_samples, float):
-            n_samples = math.ceil(n_samples * hilbert)
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be positive, got {n_samples}")
-        exponents = monomial_exponents(variety.n_coords, degree)
-        # Basis directions that vanish on V (e.g. z'z - 1) are found on generic points.
-        generic = evaluate_basis(variety.sample(3 * exponents.shape[0], rng), exponents, family)
-        _, singular, right = np.linalg.svd(generic, full_matrices=False)
+        identity_monomials = monomial_exponents(n_coords, 2 * degree)
+        pool = sampler(2 * identity_monomials.shape[0], rng)
+        monomials = evaluate_basis(pool, identity_monomials, "monomial")
+        # Rank of the identity-degree evaluation matrix = HF; the pivots give monomials
+        # independent on V, used to fit (and bound) residual polynomials.
+        _, r_factor, pivots = qr(monomials, mode="economic", pivoting=True)
+        diagonal = np.abs(np.diag(r_factor))
+        rank = int(np.sum(diagonal > diagonal[0] * 1e-9))
+        hilbert = rank if hilbert is None else hilbert
+        exponents = monomial_exponents(n_coords, degree)
+        _, singular, right = np.linalg.svd(evaluate_basis(pool, exponents, family), full_matrices=False)
         reduction = right[singular > singular[0] * 1e-9].T
-        samples = variety.sample(n_samples, rng)
-        check = variety.sample(max(2 * hilbert, 50), rng)
-        standard = evaluate_basis(check, variety.standard_exponents(2 * degree), "monomial")
-        return cls(variety, degree, hilbert, samples, check, exponents, reduction, family,
-                   standard, np.linalg.pinv(standard))
+        count = math.ceil(n_samples * hilbert) if isinstance(n_samples, float) else int(n_samples)
+        if count < 1:
+            raise ValueError(f"n_samples must be positive, got {n_samples}")
+        samples = sampler(count, rng)
+        check = sampler(max(2 * rank, 50), rng)
+        fit_values = evaluate_basis(check, identity_monomials[pivots[:rank]], "monomial")
+        return cls(samples, check, hilbert, exponents, reduction, family, fit_values, np.linalg.pinv(fit_values))
 
 
-def _whitening(P):
-    """Lower Cholesky factor C with P = C Cᵀ."""
-    return np.linalg.cholesky(P)
+@dataclass(frozen=True)
+class _StepOutcome:
+    beta: float
+    raw_beta: float
+    residual_max: float
+    residual_bound: float
+    status: str
+    solve_time: float
+    ok: bool
+    samples: int
+    rows: int
+    gram_size: int
 
 
-class _Stage:
-    """ĝ_k = g_k / ρ_k in whitened coordinates, evaluated on many samples at once."""
+class _Certifier:
+    """A sample set with its Gram SDP: certifies β ≥ ĝ on the variety for a given ĝ."""
 
-    def __init__(self, problem, k, rho_k, closed_loop, disturbance_whitening):
-        n, p = problem.system.n, problem.system.p
-        chol = _whitening(problem.P[k])
-        chol_inv = np.linalg.inv(chol)
-        self.quadratic = chol_inv @ problem.P[k + 1] @ chol_inv.T
-        self.chol = chol
-        transform = np.zeros((n + p, n + p))
-        transform[:n, :n] = math.sqrt(2.0 * rho_k) * chol_inv.T
-        if p:
-            transform[n:, n:] = disturbance_whitening
-        self.dynamics = closed_loop.without_constant().substitute(transform)
-        self.scale = (problem.t[k + 1] - problem.t[k]) * math.sqrt(2.0 / rho_k)
-        self.n, self.p = n, p
+    def __init__(self, sample_set, solver, solver_options):
+        self.sample_set = sample_set
+        self.sdp = GramSDP(sample_set.basis(sample_set.samples), "upper", solver, solver_options)
 
-    def __call__(self, y):
-        z = y[:, : self.n]
-        arguments = y[:, : self.n + self.p]  # (z, v); the slack s does not enter g
-        quadratic = np.einsum("mi,ij,mj->m", z, self.quadratic, z)
-        return quadratic + self.scale * np.einsum("mi,mi->m", self.dynamics(arguments), z @ self.chol.T)
+    def certify(self, evaluate, tol):
+        sample_set = self.sample_set
+        solution = self.sdp.solve(evaluate(sample_set.samples))
+        sizes = dict(samples=sample_set.samples.shape[0], rows=self.sdp.rank, gram_size=self.sdp.gram_size)
+        if not np.isfinite(solution.beta):
+            return _StepOutcome(np.nan, np.nan, np.inf, np.inf, solution.status, solution.solve_time, False, **sizes)
+        eigval, eigvec = np.linalg.eigh(solution.gram)
+        gram_psd = (eigvec * np.clip(eigval, 0.0, None)) @ eigvec.T
+        basis = sample_set.basis(sample_set.check_samples)
+        residual = solution.beta - evaluate(sample_set.check_samples) - np.einsum("mi,ij,mj->m", basis, gram_psd, basis)
+        coefficients = sample_set.fit_pinv @ residual
+        fit_error = float(np.max(np.abs(sample_set.fit_values @ coefficients - residual)))
+        residual_max = float(np.max(np.abs(residual)))
+        bound = float(np.sum(np.abs(coefficients))) + fit_error
+        ok = residual_max <= tol * max(1.0, abs(solution.beta))
+        return _StepOutcome(solution.beta + bound, solution.beta, residual_max, bound, solution.status,
+                            solution.solve_time, ok, **sizes)
 
 
-def _residual_bound(setup, beta, gram, stage):
-    """Max fresh-sample residual and the rigorous bound ‖c‖₁ of the residual on the variety."""
-    eigval, eigvec = np.linalg.eigh(gram)
-    gram_psd = (eigvec * np.clip(eigval, 0.0, None)) @ eigvec.T
-    basis = setup.basis(setup.check_samples)
-    residual = beta - stage(setup.check_samples) - np.einsum("mi,ij,mj->m", basis, gram_psd, basis)
-    coefficients = setup.standard_pinv @ residual
-    fit_error = np.max(np.abs(setup.standard_values @ coefficients - residual))
-    return float(np.max(np.abs(residual))), float(np.sum(np.abs(coefficients)) + fit_error)
+def _goal_level(problem, goal):
+    if isinstance(goal, Ellipsoid):
+        if goal.dim != problem.system.n or np.any(goal.center != 0):
+            raise ValueError(f"goal must be an Ellipsoid of deviations of dimension {problem.system.n}, centred at 0")
+        # F_N inside the goal: max over F_N of the goal's form is rho * lambda_max(G, P_N) <= 1.
+        return 1.0 / float(eigh(goal.shape, problem.P[-1], eigvals_only=True)[-1])
+    if goal is None or not np.isfinite(goal) or goal <= 0:
+        raise ValueError("direction='backward' needs goal: an Ellipsoid of final deviations or a positive level")
+    return float(goal)
 
 
 def sampling_sos(
     problem,
     *,
+    direction="forward",
+    goal=None,
+    initial_level=None,
+    stage="paper",
+    disturbance_sampling="lifted",
     order=3,
     d=0,
     basis="hermite",
     n_samples=None,
     sample_factor=1.5,
     seed=0,
-    stage="paper",
     solver="CLARABEL",
     solver_options=None,
     tol=1e-6,
     max_rounds=2,
     on_failure="raise",
+    backward_rtol=1e-4,
 ):
-    """Forward sampling-SOS funnel (paper Algorithm 1).
+    """Sampling-SOS funnel (paper Algorithm 1), forward or backward.
 
     Parameters
     ----------
     problem : FunnelProblem
+    direction : {"forward", "backward"}
+        ``"forward"``: ρ_1 from the initial set (eq. initial_constraint), then the smallest
+        certified ρ_{k+1} at every step. ``"backward"``: ρ_N from ``goal``, then the largest
+        certified ρ_k whose slice reaches ρ_{k+1}.
+    goal : Ellipsoid or float, optional
+        Backward only: the goal set of final deviations (ρ_N is the largest level with
+        F_N inside it), or ρ_N itself.
+    initial_level : float, optional
+        Forward only: ρ_1 itself, instead of the smallest level containing the initial set.
+    stage : {"paper", "discrete"}
+        The stage condition (:mod:`edlfunnel.funnel.stage`).
+    disturbance_sampling : {"lifted", "paper"}
+        How W enters the certificate (module docstring). ``"paper"`` needs ``stage="paper"``.
     order : int
-        Taylor order r of the closed-loop dynamics; g_k has degree r + 1.
+        Taylor order r of the dynamics (of the closed loop for ``"paper"``, of the RK4 step
+        map for ``"discrete"``).
     d : int
-        Exponent of the paper's multiplier (x̄ᵀx̄)^d; raises the Gram basis degree to
-        ⌈(r + 1)/2⌉ + d (the multiplier itself is ≡ 1 on the whitened samples).
+        Exponent of the paper's multiplier (x̄ᵀx̄)^d; raises the Gram basis degree by d.
     basis : {"hermite", "monomial"}
-        Polynomial family of the Gram basis ñ (same span, different conditioning).
+        Family of the Gram basis ñ (same span, different conditioning).
     n_samples : int, optional
-        Samples of the variety per step; default ⌈sample_factor · HF⌉ with HF the Hilbert
-        function value (the minimum for an equivalent certificate).
+        Samples per step; default ⌈sample_factor · HF⌉.
     sample_factor : float
-        Safety factor on HF for the default sample count.
+        Safety factor on the Hilbert function value HF.
     seed : int or numpy.random.Generator
-        Seed of every random choice (samples, check points).
-    stage : {"paper"}
-        The stage constraint; ``"paper"`` is Appendix A (first order in Δt).
+        Seed of every random choice.
     solver : str
-        cvxpy solver (default Clarabel).
+        cvxpy solver name (default Clarabel).
     solver_options : dict, optional
     tol : float
         Largest accepted fresh-sample residual, relative to max(1, β).
     max_rounds : int
-        Re-solves with twice the samples when the check fails.
+        Re-solves with twice the samples when a check fails.
     on_failure : {"raise", "flag"}
-        What a step that never passes its check does: raise :class:`CertificateError`,
-        or continue with the (uncertified, best-effort) level and return a funnel with
-        ``certified=False`` and the failing knots marked in ``diagnostics``.
+        A step that never passes its check raises :class:`CertificateError`, or (``"flag"``)
+        keeps its best-effort level and the funnel is returned with ``certified=False``.
+    backward_rtol : float
+        Relative bracket width at which the backward bisection stops (it returns the
+        certified lower end).
 
     Returns
     -------
     Funnel
-        ``method="sampling_sos"``; ``diagnostics`` has one row per knot with columns
-        samples, independent_rows, gram_size, beta, residual_max, residual_bound,
-        status, solve_time, rounds, certified.
+        ``method="sampling_sos"``; ``diagnostics`` has one row per knot: samples,
+        independent_rows, gram_size, beta (raw SDP value), residual_max, residual_bound,
+        status, solve_time, sdp_solves, rounds, certified, and the Newton report for
+        ``disturbance_sampling="paper"``.
 
     Raises
     ------
@@ -227,82 +264,181 @@ def sampling_sos(
     ValueError
         On invalid options.
     """
-    if basis not in BASIS_FAMILIES:
-        raise ValueError(f"basis must be one of {BASIS_FAMILIES}, got {basis!r}")
-    if stage not in STAGES:
-        raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
-    if on_failure not in FAILURE_MODES:
-        raise ValueError(f"on_failure must be one of {FAILURE_MODES}, got {on_failure!r}")
-    if int(order) != order or order < 1:
-        raise ValueError(f"order must be an integer >= 1, got {order}")
+    for name, value, allowed in (("direction", direction, DIRECTIONS), ("basis", basis, BASIS_FAMILIES),
+                                 ("disturbance_sampling", disturbance_sampling, DISTURBANCE_SAMPLING),
+                                 ("on_failure", on_failure, FAILURE_MODES)):
+        if value not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
     if int(d) != d or d < 0:
         raise ValueError(f"d must be a non-negative integer, got {d}")
+    system = problem.system
+    paper_disturbances = disturbance_sampling == "paper" and system.p > 0
+    if paper_disturbances and stage != "paper":
+        raise ValueError("disturbance_sampling='paper' needs stage='paper' (Appendix B differentiates that stage)")
     start = time.perf_counter()
     rng = as_generator(seed)
-    system, N = problem.system, problem.n_knots
-    degree = math.ceil((order + 1) / 2) + int(d)
-
+    stages = build_stages(problem, stage, order)
+    stage_time = time.perf_counter() - start
+    degree = math.ceil(stages[0].degree / 2) + int(d)
     requested = float(sample_factor) if n_samples is None else int(n_samples)
-    setup = SamplingSetup.build(system.n, system.p, degree, basis, requested, rng)
-    count = setup.samples.shape[0]
-    sdp = GramSDP(setup.basis(setup.samples), "upper", solver, solver_options)
-    setup_time = time.perf_counter() - start
 
-    taylor_start = time.perf_counter()
-    closed_loops = [
-        system.closed_loop_taylor(problem.reference.x[k], problem.reference.u[k], problem.K[k], order)
-        for k in range(N - 1)
-    ]
-    taylor_time = time.perf_counter() - taylor_start
-    disturbance_whitening = problem.disturbance_set.whitening if system.p else None
+    def certifier_for(sampler, n_coords, count, hilbert=None):
+        sample_set = SampleSet.draw(sampler, n_coords, degree, basis, count, rng, hilbert)
+        return _Certifier(sample_set, solver, solver_options)
 
-    rho = np.empty(N)
-    rho[0] = problem.initial_rho()
-    rows = [dict(samples=0, independent_rows=0, gram_size=0, beta=np.nan, residual_max=0.0,
-                 residual_bound=0.0, status="initial", solve_time=0.0, rounds=0, certified=True)]
+    if paper_disturbances:
+        shared = None
+    else:
+        variety = SphereProduct((system.n,) + ((system.p + 1,) if system.p else ()))
+        shared = certifier_for(variety.sample, variety.n_coords, requested)
+
+    newton_rows = []
     solver_time = 0.0
-    for k in range(N - 1):
-        stage_k = _Stage(problem, k, rho[k], closed_loops[k], disturbance_whitening)
-        step_setup, step_sdp, rounds = setup, sdp, 0
+    solves = 0
+
+    def bound(k, rho_k):
+        """Certified upper bound of ĝ_k on its variety at level rho_k, with re-sampling rounds."""
+        nonlocal shared, solver_time, solves
+        evaluate = lambda y: stages[k].values(y, rho_k)  # noqa: E731
+        if paper_disturbances:
+            reports = []
+
+            def sampler(count, generator):
+                points, report = paper_disturbance_samples(stages[k], rho_k, count, generator)
+                reports.append(report)
+                return points
+
+            certifier = certifier_for(sampler, system.n + system.p, requested)
+        else:
+            certifier = shared
+        rounds = 0
         while True:
-            solution = step_sdp.solve(stage_k(step_setup.samples))
-            solver_time += solution.solve_time
-            if np.isfinite(solution.beta):
-                residual_max, bound = _residual_bound(step_setup, solution.beta, solution.gram, stage_k)
-                ok = residual_max <= tol * max(1.0, abs(solution.beta))
-            else:
-                residual_max, bound, ok = np.inf, np.inf, False
-            if ok or rounds >= max_rounds:
+            outcome = certifier.certify(evaluate, tol)
+            solver_time += outcome.solve_time
+            solves += 1
+            if outcome.ok or rounds >= max_rounds:
                 break
             rounds += 1
-            step_setup = SamplingSetup.build(
-                system.n, system.p, degree, basis, 2 * step_setup.samples.shape[0], rng, setup.hilbert
-            )
-            step_sdp = GramSDP(step_setup.basis(step_setup.samples), "upper", solver, solver_options)
-        if not ok:
-            message = (
-                f"step {k} -> {k + 1}: certificate not verified (status {solution.status}, "
-                f"fresh-sample residual {residual_max:.3g} > tol {tol:g}, "
-                f"{step_setup.samples.shape[0]} samples, HF = {setup.hilbert})"
-            )
-            if on_failure == "raise" or not np.isfinite(solution.beta):
-                raise CertificateError(message, knot=k)
-        beta = solution.beta + (bound if ok else 0.0)
-        if not beta > 0:
-            raise CertificateError(f"step {k} -> {k + 1}: non-positive level beta = {beta:.3g}", knot=k)
-        rho[k + 1] = beta * rho[k]
-        rows.append(dict(samples=step_setup.samples.shape[0], independent_rows=step_sdp.rank,
-                         gram_size=step_sdp.gram_size, beta=solution.beta, residual_max=residual_max,
-                         residual_bound=bound, status=solution.status, solve_time=solution.solve_time,
-                         rounds=rounds, certified=bool(ok)))
+            doubled = 2 * certifier.sample_set.samples.shape[0]
+            if paper_disturbances:
+                certifier = certifier_for(sampler, system.n + system.p, doubled)
+            else:
+                certifier = shared = certifier_for(variety.sample, variety.n_coords, doubled,
+                                                   certifier.sample_set.hilbert)
+        if paper_disturbances:
+            newton_rows.append(dict(knot=k, newton_starts=sum(r.starts for r in reports),
+                                    roots_inside=sum(r.inside for r in reports),
+                                    newton_failed=sum(r.failed for r in reports)))
+        return outcome, rounds
+
+    def accept(k, outcome):
+        if outcome.ok:
+            return
+        message = (f"step {k} -> {k + 1}: certificate not verified (status {outcome.status}, fresh-sample "
+                   f"residual {outcome.residual_max:.3g} > tol {tol:g}, {outcome.samples} samples)")
+        if on_failure == "raise" or not np.isfinite(outcome.raw_beta):
+            raise CertificateError(message, knot=k)
+
+    N = problem.n_knots
+    rho = np.empty(N)
+    rows = [None] * N
+    if direction == "forward":
+        rho[0] = problem.initial_rho() if initial_level is None else float(initial_level)
+        if not rho[0] > 0 or not np.isfinite(rho[0]):
+            raise ValueError(f"initial_level must be positive and finite, got {initial_level}")
+        for k in range(N - 1):
+            solves_before = solves
+            outcome, rounds = bound(k, rho[k])
+            accept(k, outcome)
+            beta = outcome.beta if outcome.ok else outcome.raw_beta
+            if not beta > 0:
+                raise CertificateError(f"step {k} -> {k + 1}: non-positive level beta = {beta:.3g}", knot=k)
+            rho[k + 1] = beta * rho[k]
+            rows[k + 1] = _row(outcome, rounds, solves - solves_before)
+        rows[0] = _initial_row("initial set")
+    else:
+        rho[-1] = _goal_level(problem, goal)
+        for k in range(N - 2, -1, -1):
+            solves_before = solves
+            try:
+                rho[k], outcome, rounds = _largest_level(lambda r, k=k: bound(k, r), rho[k + 1], backward_rtol)
+            except CertificateError as err:
+                raise CertificateError(f"step {k} -> {k + 1}: {err}", knot=k) from None
+            accept(k, outcome)
+            rows[k] = _row(outcome, rounds, solves - solves_before)
+        rows[-1] = _initial_row("goal")
     diagnostics = pd.DataFrame(rows)
-    total = time.perf_counter() - start
-    options = dict(order=order, d=d, basis=basis, n_samples=count, hilbert=setup.hilbert,
-                   gram_degree=degree, seed=seed if not isinstance(seed, np.random.Generator) else "generator",
-                   stage=stage, solver=solver, tol=tol, max_rounds=max_rounds, direction="forward",
-                   disturbance_sampling="lifted" if system.p else None)
+    if newton_rows:
+        newton = pd.DataFrame(newton_rows).groupby("knot").sum()
+        step_knot = np.arange(N) - 1 if direction == "forward" else np.arange(N)
+        diagnostics = pd.concat([diagnostics, newton.reindex(step_knot).reset_index(drop=True).fillna(0).astype(int)],
+                                axis=1)
+    options = dict(direction=direction, stage=stage, disturbance_sampling=disturbance_sampling if system.p else None,
+                   order=order, d=d, basis=basis, gram_degree=degree, n_samples=n_samples,
+                   sample_factor=sample_factor, hilbert=None if shared is None else shared.sample_set.hilbert,
+                   seed=seed if not isinstance(seed, np.random.Generator) else "generator", solver=solver, tol=tol,
+                   max_rounds=max_rounds)
+    if direction == "backward":
+        options["initial_set_inside"] = bool(problem.initial_rho() <= rho[0])
     return Funnel(
         t=problem.t, rho=rho, P=problem.P, reference=problem.reference, method="sampling_sos",
         certified=bool(diagnostics["certified"].all()), diagnostics=diagnostics, options=options,
-        timing=dict(total=total, setup=setup_time, taylor=taylor_time, solver=solver_time),
+        timing=dict(total=time.perf_counter() - start, stages=stage_time, solver=solver_time, sdp_solves=solves),
     )
+
+
+def _row(outcome, rounds, solves):
+    return dict(samples=outcome.samples, independent_rows=outcome.rows, gram_size=outcome.gram_size,
+                beta=outcome.raw_beta, residual_max=outcome.residual_max, residual_bound=outcome.residual_bound,
+                status=outcome.status, solve_time=outcome.solve_time, sdp_solves=solves, rounds=rounds,
+                certified=bool(outcome.ok))
+
+
+def _initial_row(status):
+    return dict(samples=0, independent_rows=0, gram_size=0, beta=np.nan, residual_max=0.0, residual_bound=0.0,
+                status=status, solve_time=0.0, sdp_solves=0, rounds=0, certified=True)
+
+
+def _largest_level(bound, rho_next, rtol, max_expansions=40):
+    """Largest ρ with certified ρ · β(ρ) ≤ ρ_next, by bracketing and bisection in log ρ.
+
+    Returns the certified lower end of the final bracket and its outcome.
+    """
+    def feasible(r):
+        outcome, rounds = bound(r)
+        return outcome.ok and r * outcome.beta <= rho_next, outcome, rounds
+
+    guess_outcome, _ = bound(rho_next)
+    rho_try = rho_next / guess_outcome.beta if np.isfinite(guess_outcome.beta) and guess_outcome.beta > 0 else rho_next
+    ok, outcome, rounds = feasible(rho_try)
+    lo = hi = None
+    if ok:
+        lo, best = rho_try, (outcome, rounds)
+        for _ in range(max_expansions):
+            trial = lo * 2.0
+            ok, outcome, rounds = feasible(trial)
+            if not ok:
+                hi = trial
+                break
+            lo, best = trial, (outcome, rounds)
+        else:
+            raise CertificateError("backward step: the level grows without bound (the slice is never limiting)")
+    else:
+        hi = rho_try
+        for _ in range(max_expansions):
+            trial = hi / 2.0
+            ok, outcome, rounds = feasible(trial)
+            if ok:
+                lo, best = trial, (outcome, rounds)
+                break
+            hi = trial
+        else:
+            raise CertificateError(f"backward step: no level certified to reach rho_next = {rho_next:.3g}")
+    while hi / lo - 1.0 > rtol:
+        middle = math.sqrt(lo * hi)
+        ok, outcome, rounds = feasible(middle)
+        if ok:
+            lo, best = middle, (outcome, rounds)
+        else:
+            hi = middle
+    return lo, best[0], best[1]

@@ -1,0 +1,135 @@
+"""Samples of the disturbance varieties: the paper's ∂W ∪ O(x̄), and the lifted ball.
+
+The worst disturbance for a given x̄ maximises the stage function over the ball W. By
+Fermat's theorem it lies on the sphere ∂W or at a critical point, in
+O(x̄) = {w : ∂ĝ/∂w (x̄, w) = 0} (paper section Disturbances, Appendix B). The paper samples
+both sets: ∂W by rescaling (eq. sampling_w_1) and O(x̄) by Newton's method
+(eq. sampling_w_2). When ĝ is affine in w, O(x̄) is empty for almost every x̄ and only ∂W
+matters; Newton then reports failures, which is the right answer.
+
+The lifted alternative (:class:`~edlfunnel.funnel.varieties.SphereProduct` with a factor
+S^p in (v, s)) needs no root finding; it lives in :mod:`edlfunnel.funnel.sampling_sos`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..ellipsoids import sample_unit_sphere
+
+__all__ = ["NewtonReport", "newton_critical_points", "paper_disturbance_samples"]
+
+
+@dataclass(frozen=True)
+class NewtonReport:
+    """What the root finder did.
+
+    Attributes
+    ----------
+    starts : int
+        Newton runs started.
+    converged : int
+        Runs that reached ‖∂ĝ/∂v‖ ≤ tol.
+    inside : int
+        Converged roots inside the ball (the only ones that matter), after de-duplication.
+    failed : int
+        Runs that hit the iteration limit or a singular Hessian.
+    """
+
+    starts: int
+    converged: int
+    inside: int
+    failed: int
+
+
+def newton_critical_points(gradient, z, starts, max_iter=50, tol=1e-10, damping=0.5):
+    """Damped Newton on ∂ĝ/∂v (z, v) = 0, vectorised over all (z, start) pairs.
+
+    Parameters
+    ----------
+    gradient : callable
+        ``gradient(y)`` with y = (z, v) of shape (M, n + p) returns (∂ĝ/∂v (M, p),
+        ∂²ĝ/∂v² (M, p, p)).
+    z : ndarray, shape (M, n)
+        Fixed state samples.
+    starts : ndarray, shape (M, p)
+        Initial v.
+    max_iter : int
+    tol : float
+        Convergence threshold on the gradient norm.
+    damping : float
+        Backtracking factor: a step is halved (times ``damping``) until the gradient norm
+        decreases, at most 10 times.
+
+    Returns
+    -------
+    v : ndarray, shape (M, p)
+    converged : ndarray of bool, shape (M,)
+    """
+    v = np.array(starts, dtype=float)
+    norm = np.full(v.shape[0], np.inf)
+    active = np.ones(v.shape[0], dtype=bool)
+    for _ in range(max_iter):
+        grad, hess = gradient(np.concatenate([z, v], axis=1))
+        norm = np.linalg.norm(grad, axis=1)
+        active = norm > tol
+        if not active.any():
+            break
+        try:
+            step = np.linalg.solve(hess[active], grad[active][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            step = np.stack([np.linalg.lstsq(H, g, rcond=None)[0] for H, g in zip(hess[active], grad[active])])
+        scale = np.ones(step.shape[0])
+        idx = np.flatnonzero(active)
+        for _ in range(10):
+            trial = v[idx] - scale[:, None] * step
+            trial_norm = np.linalg.norm(gradient(np.concatenate([z[idx], trial], axis=1))[0], axis=1)
+            worse = trial_norm >= norm[idx]
+            if not worse.any():
+                break
+            scale[worse] *= damping
+        v[idx] = v[idx] - scale[:, None] * step
+    grad, _ = gradient(np.concatenate([z, v], axis=1))
+    converged = np.all(np.isfinite(v), axis=1) & (np.linalg.norm(grad, axis=1) <= tol)
+    return v, converged
+
+
+def paper_disturbance_samples(stage, rho, count, rng, starts_per_point=3, max_iter=50, tol=1e-10):
+    """Samples (z, v) of (B_k × ∂W) ∪ {(z, v) : v ∈ O(z), ‖v‖ ≤ 1}, as in the paper.
+
+    Every state sample z on the sphere gets one v on ∂W (rescaled Gaussian) and the
+    distinct critical points inside the ball that Newton finds from ``starts_per_point``
+    random starts.
+
+    Parameters
+    ----------
+    stage : PaperStage
+        Provides ``disturbance_gradient``.
+    rho : float
+        ρ_k.
+    count : int
+        Number of state samples z (the result has at least ``count`` rows).
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    points : ndarray, shape (M, n + p)
+    report : NewtonReport
+    """
+    n, p = stage.n, stage.p
+    z = sample_unit_sphere(count, n, rng)
+    boundary = np.concatenate([z, sample_unit_sphere(count, p, rng)], axis=1)
+    z_rep = np.repeat(z, starts_per_point, axis=0)
+    directions = sample_unit_sphere(z_rep.shape[0], p, rng)
+    starts = directions * rng.random((z_rep.shape[0], 1)) ** (1.0 / p)
+    v, converged = newton_critical_points(lambda y: stage.disturbance_gradient(y, rho), z_rep, starts, max_iter, tol)
+    keep = converged & (np.linalg.norm(np.where(np.isfinite(v), v, np.inf), axis=1) <= 1.0)
+    roots = np.concatenate([z_rep[keep], v[keep]], axis=1)
+    if roots.size:
+        # Several starts may find the same root of the same z.
+        roots = np.unique(np.round(roots, 9), axis=0)
+    report = NewtonReport(starts=int(z_rep.shape[0]), converged=int(converged.sum()),
+                          inside=int(roots.shape[0]), failed=int((~converged).sum()))
+    return np.concatenate([boundary, roots], axis=0), report

@@ -1,0 +1,341 @@
+"""The multiplier (S-procedure) SOS funnel: the traditional baseline of the sampling method.
+
+This is the funnel of Tobenkin, Manchester & Tedrake (2011) and Majumdar & Tedrake
+(2017), computed forward and greedily knot by knot like
+:func:`~edlfunnel.funnel.sampling_sos.sampling_sos`, and in the *same* whitened
+coordinates and the same stage function, so that both solvers certify the same stage
+condition (paper eq. stage_constraint_2):
+
+* x̄ = √(2ρ_k) C_k⁻ᵀ z with P_k = C_k C_kᵀ, so the slice boundary B_k is the unit sphere
+  zᵀz = 1;
+* w = √2 C_U⁻ᵀ v with U the shape of the disturbance set W, so W is the unit ball vᵀv ≤ 1;
+* ĝ_k(z, v) = g_k / ρ_k, the paper's stage function (Appendix A), exactly the polynomial
+  :class:`~edlfunnel.funnel.stage.PaperStage` evaluates for the sampling solver.
+
+At every knot it solves
+
+.. math::
+    \\min \\beta \\quad\\text{s.t.}\\quad
+    \\beta - \\hat g_k(z, v) - \\lambda(z, v)\\,(z^T z - 1) - \\mu(z, v)\\,(1 - v^T v)
+    = m(z, v)^T Q\\, m(z, v), \\quad Q \\succeq 0,
+
+with λ a free polynomial of degree 2t − 2, μ = m'ᵀ M m' an SOS multiplier of degree
+2t − 2 (M ⪰ 0; present only with disturbances), m the monomials of degree ≤ t and
+t = ⌈(r + 1)/2⌉ for Taylor order r; then ρ_{k+1} = β ρ_k. The identity is imposed by
+matching the coefficients of all monomials of degree ≤ 2t in (z, v), so the program has
+C(n + p + 2t, 2t) equalities. Only ĝ_k's coefficients change from knot to knot; they are
+a cvxpy Parameter, so the program is canonicalised once (DPP) and each knot costs one
+solver call.
+
+With the boundary *equality* multiplier λ free, this is the same certificate as the
+sampling solver's quotient-ring identity on S^{n−1} (× the lifted S^p, where the slack
+s contributes exactly the SOS multiplier μ of 1 − vᵀv): the two methods give the same
+level in exact arithmetic, and differ only in the size of the program and in rounding.
+
+Rounding. Write e for the coefficient vector of the identity's residual
+β − ĝ − λ(zᵀz − 1) − μ(1 − vᵀv) − mᵀQm at the solver's point. On the sphere × ball every
+monomial is bounded by 1 in absolute value, so |e| ≤ ‖e‖₁ there; and
+mᵀQm ≥ λ_min(Q) ‖m‖² with ‖m‖² ≤ Σ_{j ≤ t} (zᵀz + vᵀv)^j ≤ Σ_{j ≤ t} 2^j (t + 1 without
+disturbances), likewise for μ. Hence
+
+.. math::
+    \\max_{B_k \\times W} \\hat g_k \\le \\beta + \\|e\\|_1 + [\\lambda_{\\min}(Q)]_-\\,\\|m\\|^2_{\\max}
+        + [\\lambda_{\\min}(M)]_-\\,\\|m'\\|^2_{\\max},
+
+and that raised level is the one reported. A knot is certified only when the solver
+reports ``optimal`` and ‖e‖₁ is below the tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from math import comb
+
+import cvxpy as cp
+import numpy as np
+import pandas as pd
+import scipy.sparse as sparse
+
+from ..polynomials import monomial_exponents, monomial_index, polynomial_product
+from .result import CertificateError, Funnel
+from .sampling_sos import FAILURE_MODES
+from .stage import build_stages
+
+__all__ = ["multiplier_sos"]
+
+
+def _unit_exponents(q, count):
+    """Exponents of the linear monomials y_0 … y_{count−1} among q variables, shape (count, q)."""
+    return np.eye(q, dtype=int)[:count]
+
+
+class _MultiplierProgram:
+    """The coefficient-matching SDP of one knot, built once for all knots.
+
+    Parameters
+    ----------
+    n, p : int
+        State and disturbance dimensions (variables z ∈ R^n, v ∈ R^p).
+    degree : int
+        Gram basis degree t (identity degree 2t).
+    solver : str
+    solver_options : dict
+    """
+
+    def __init__(self, n, p, degree, solver, solver_options):
+        q, t = n + p, degree
+        self.n, self.p, self.degree = n, p, t
+        self.exponents = monomial_exponents(q, 2 * t)  # rows of the coefficient identity
+        rows = self.exponents.shape[0]
+        self.n_coefficients = rows
+        unit = np.eye(q, dtype=int)
+
+        # m(z, v)ᵀ Q m(z, v): Q_ij contributes to the monomial m_i m_j (cvxpy vec is column-major).
+        gram_exponents = monomial_exponents(q, t)
+        G = self.gram_size = gram_exponents.shape[0]
+        target = monomial_index(self.exponents, gram_exponents[:, None, :] + gram_exponents[None, :, :])
+        self._A_gram = sparse.csr_matrix(
+            (np.ones(G * G), (target.ravel(order="F"), np.arange(G * G))), shape=(rows, G * G)
+        )
+
+        # λ(z, v)(zᵀz − 1), λ free of degree 2t − 2.
+        lam_exponents = monomial_exponents(q, 2 * t - 2)
+        L = lam_exponents.shape[0]
+        row_index = [monomial_index(self.exponents, lam_exponents)]
+        values = [-np.ones(L)]
+        for i in range(n):
+            row_index.append(monomial_index(self.exponents, lam_exponents + 2 * unit[i]))
+            values.append(np.ones(L))
+        cols = np.tile(np.arange(L), n + 1)
+        self._A_lam = sparse.csr_matrix((np.concatenate(values), (np.concatenate(row_index), cols)), shape=(rows, L))
+
+        # μ(z, v)(1 − vᵀv), μ = m'ᵀ M m' with m' the monomials of degree ≤ t − 1.
+        self.multiplier_size = 0
+        if p:
+            mu_exponents = monomial_exponents(q, t - 1)
+            H = self.multiplier_size = mu_exponents.shape[0]
+            pair = (mu_exponents[:, None, :] + mu_exponents[None, :, :]).reshape(H * H, q, order="F")
+            row_index = [monomial_index(self.exponents, pair)]
+            values = [np.ones(H * H)]
+            for j in range(p):
+                row_index.append(monomial_index(self.exponents, pair + 2 * unit[n + j]))
+                values.append(-np.ones(H * H))
+            cols = np.tile(np.arange(H * H), p + 1)
+            self._A_mu = sparse.csr_matrix(
+                (np.concatenate(values), (np.concatenate(row_index), cols)), shape=(rows, H * H)
+            )
+
+        # Constant monomial: β enters its equation only (graded order puts it first).
+        self._constant_row = int(monomial_index(self.exponents, np.zeros((1, q), dtype=int))[0])
+        self._beta = cp.Variable()
+        self._gram = cp.Variable((G, G), PSD=True)
+        self._lam = cp.Variable(L)
+        self._rhs = cp.Parameter(rows)  # −ĝ's coefficients
+        e0 = np.zeros(rows)
+        e0[self._constant_row] = 1.0
+        self._e0 = e0
+        lhs = self._A_gram @ cp.vec(self._gram, order="F") + self._A_lam @ self._lam - e0 * self._beta
+        if p:
+            self._mu = cp.Variable((H, H), PSD=True)
+            lhs = lhs + self._A_mu @ cp.vec(self._mu, order="F")
+        self._problem = cp.Problem(cp.Minimize(self._beta), [lhs == self._rhs])
+        self.solver = solver
+        self.solver_options = dict(solver_options or {})
+        # sup of ‖m‖² and ‖m'‖² on {zᵀz = 1, vᵀv ≤ 1}: Σ_{|α| = j} y^{2α} ≤ (yᵀy)^j.
+        radius = 2.0 if p else 1.0
+        self._gram_norm = min(G, sum(radius**j for j in range(t + 1)))
+        self._mu_norm = min(self.multiplier_size, sum(radius**j for j in range(t))) if p else 0.0
+
+    def solve(self, g_coefficients):
+        """Solve one knot.
+
+        Parameters
+        ----------
+        g_coefficients : ndarray, shape (n_coefficients,)
+            Monomial coefficients of ĝ_k in the order of ``self.exponents``.
+
+        Returns
+        -------
+        beta, residual, margin, status, solve_time : float, float, float, str, float
+            The solver's β; ‖e‖₁ of the identity residual; the total rigorous margin to add
+            to β (NaN values when the solve failed).
+        """
+        self._rhs.value = -np.asarray(g_coefficients, dtype=float)
+        start = time.perf_counter()
+        try:
+            self._problem.solve(solver=self.solver, **self.solver_options)
+            status = self._problem.status
+        except cp.error.SolverError as err:
+            status = f"solver_error: {err}"
+        elapsed = time.perf_counter() - start
+        if self._beta.value is None or status not in ("optimal", "optimal_inaccurate"):
+            return np.nan, np.inf, np.inf, status, elapsed
+        beta = float(self._beta.value)
+        gram = np.asarray(self._gram.value)
+        gram = 0.5 * (gram + gram.T)
+        lhs = self._A_gram @ gram.ravel(order="F") + self._A_lam @ np.asarray(self._lam.value) - self._e0 * beta
+        margin = max(0.0, -float(np.linalg.eigvalsh(gram)[0])) * self._gram_norm
+        if self.p:
+            mu = np.asarray(self._mu.value)
+            mu = 0.5 * (mu + mu.T)
+            lhs = lhs + self._A_mu @ mu.ravel(order="F")
+            margin += max(0.0, -float(np.linalg.eigvalsh(mu)[0])) * self._mu_norm
+        # e = β − ĝ − λ(zᵀz − 1) − μ(1 − vᵀv) − mᵀQm, coefficient-wise: −(lhs − rhs).
+        residual = float(np.sum(np.abs(self._rhs.value - lhs)))
+        return beta, residual, margin + residual, status, elapsed
+
+
+def _stage_coefficients(stage, rho, exponents):
+    """Monomial coefficients in (z, v) of the whitened stage function ĝ_k of a :class:`PaperStage`.
+
+    With x̄ = √(2ρ_k) C⁻ᵀ z, w = L v and D̃(z, v) = D(x̄, w) the whitened closed-loop
+    deviation dynamics, ĝ = [½ x̄ᵀ P_{k+1} x̄ + Δt D(x̄, w)ᵀ P_k x̄] / ρ_k becomes
+
+    ĝ(z, v) = zᵀ P̃ z + Δt √(2/ρ_k) D̃(z, v)ᵀ C z = Σ_j z_j [(P̃ z)_j + Δt √(2/ρ_k) (Cᵀ D̃)_j],
+
+    with P̃ = C⁻¹ P_{k+1} C⁻ᵀ, exactly the polynomial that ``stage.values`` evaluates.
+
+    Returns
+    -------
+    ndarray, shape (len(exponents),)
+    """
+    n, p = stage.n, stage.p
+    q = n + p
+    transform = np.zeros((q, q))
+    transform[:n, :n] = math.sqrt(2.0 * rho) * stage.chol_inv_t
+    transform[n:, n:] = stage.disturbance_whitening
+    dyn_exponents, dyn_coefficients = stage.dynamics.substitute(transform).to_monomials()  # (T, q), (n, T)
+    factor = stage.dt * math.sqrt(2.0 / rho) * stage.chol.T @ dyn_coefficients
+    linear = monomial_index(dyn_exponents, _unit_exponents(q, n))
+    factor[:, linear] += stage.chol_inv_t.T @ stage.P_next @ stage.chol_inv_t
+    return polynomial_product((_unit_exponents(q, n), np.eye(n)), (dyn_exponents, factor), exponents)[1]
+
+
+def multiplier_sos(
+    problem,
+    *,
+    order=3,
+    multiplier_degree=None,
+    solver="CLARABEL",
+    solver_options=None,
+    max_gram_size=400,
+    tol=1e-6,
+    on_failure="raise",
+):
+    """Forward multiplier-SOS funnel (S-procedure with coefficient matching), the baseline.
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    order : int
+        Taylor order r of the closed-loop dynamics; ĝ_k has degree r + 1.
+    multiplier_degree : int, optional
+        Degree 2t − 2 of the multipliers λ and μ (even); default 2⌈(r + 1)/2⌉ − 2, the
+        smallest with which both sides of the identity have the same degree. A larger value
+        raises the Gram basis degree t with it.
+    solver : str
+        cvxpy solver (default Clarabel).
+    solver_options : dict, optional
+    max_gram_size : int
+        Largest accepted Gram matrix side C(n + p + t, t); larger programs are refused
+        before anything is built.
+    tol : float
+        Largest accepted ‖e‖₁ of the coefficient-identity residual, relative to max(1, β).
+    on_failure : {"raise", "flag"}
+        What a knot that is not certified does: raise :class:`CertificateError`, or
+        continue with the best-effort level and return ``certified=False``.
+
+    Returns
+    -------
+    Funnel
+        ``method="multiplier_sos"``; ``diagnostics`` has one row per knot with columns
+        gram_size, multiplier_size, n_coefficients (equalities), beta (solver value),
+        residual (‖e‖₁), margin (added to β), status, solve_time (s), certified.
+
+    Raises
+    ------
+    ValueError
+        On invalid options, or if the Gram matrix would exceed ``max_gram_size``.
+    CertificateError
+        If a knot's solve fails or its identity residual exceeds the tolerance
+        (``on_failure="raise"``), or a level is non-positive.
+
+    Notes
+    -----
+    See the module docstring for the program and the rounding. The levels are
+    ρ_1 = λ_max(P_1, M_1) and ρ_{k+1} = ρ_k (β_k + margin_k).
+
+    References
+    ----------
+    tobenkin2011, majumdar2017funnel
+
+    Examples
+    --------
+    >>> from edlfunnel.scenarios import dubins
+    >>> funnel = multiplier_sos(dubins(n_knots=3))
+    >>> funnel.certified, funnel.diagnostics["gram_size"].iloc[1]
+    (True, 10)
+    """
+    if int(order) != order or order < 1:
+        raise ValueError(f"order must be an integer >= 1, got {order}")
+    if on_failure not in FAILURE_MODES:
+        raise ValueError(f"on_failure must be one of {FAILURE_MODES}, got {on_failure!r}")
+    minimum = 2 * math.ceil((order + 1) / 2) - 2
+    if multiplier_degree is None:
+        multiplier_degree = minimum
+    if int(multiplier_degree) != multiplier_degree or multiplier_degree % 2 or multiplier_degree < minimum:
+        raise ValueError(
+            f"multiplier_degree must be an even integer >= {minimum} for order {order}, got {multiplier_degree}"
+        )
+    start = time.perf_counter()
+    system, N = problem.system, problem.n_knots
+    n, p = system.n, system.p
+    degree = int(multiplier_degree) // 2 + 1
+    gram_size = comb(n + p + degree, degree)
+    if gram_size > max_gram_size:
+        raise ValueError(
+            f"too large to solve: Gram size {gram_size} > max_gram_size {max_gram_size} "
+            f"(n + p = {n + p} variables, basis degree t = {degree}, "
+            f"{comb(n + p + 2 * degree, 2 * degree)} coefficient equalities)"
+        )
+    program = _MultiplierProgram(n, p, degree, solver, solver_options)
+    setup_time = time.perf_counter() - start
+
+    taylor_start = time.perf_counter()
+    # The paper's stage (Appendix A), the same objects the sampling solver evaluates.
+    stages = build_stages(problem, "paper", order)
+    taylor_time = time.perf_counter() - taylor_start
+
+    rho = np.empty(N)
+    rho[0] = problem.initial_rho()
+    rows = [dict(gram_size=0, multiplier_size=0, n_coefficients=0, beta=np.nan, residual=0.0, margin=0.0,
+                 status="initial", solve_time=0.0, certified=True)]
+    solver_time = 0.0
+    for k in range(N - 1):
+        g_coefficients = _stage_coefficients(stages[k], rho[k], program.exponents)
+        beta, residual, margin, status, elapsed = program.solve(g_coefficients)
+        solver_time += elapsed
+        ok = status == "optimal" and residual <= tol * max(1.0, abs(beta))
+        if not ok:
+            message = (f"step {k} -> {k + 1}: multiplier certificate not verified (status {status}, "
+                       f"identity residual {residual:.3g}, tol {tol:g})")
+            if on_failure == "raise" or not np.isfinite(beta):
+                raise CertificateError(message, knot=k)
+        level = beta + (margin if ok else 0.0)
+        if not level > 0:
+            raise CertificateError(f"step {k} -> {k + 1}: non-positive level beta = {level:.3g}", knot=k)
+        rho[k + 1] = level * rho[k]
+        rows.append(dict(gram_size=program.gram_size, multiplier_size=program.multiplier_size,
+                         n_coefficients=program.n_coefficients, beta=beta, residual=residual, margin=margin,
+                         status=status, solve_time=elapsed, certified=bool(ok)))
+    diagnostics = pd.DataFrame(rows)
+    total = time.perf_counter() - start
+    options = dict(order=order, multiplier_degree=int(multiplier_degree), gram_degree=degree, solver=solver,
+                   tol=tol, max_gram_size=max_gram_size, direction="forward",
+                   disturbance_multiplier="sos" if p else None)
+    return Funnel(
+        t=problem.t, rho=rho, P=problem.P, reference=problem.reference, method="multiplier_sos",
+        certified=bool(diagnostics["certified"].all()), diagnostics=diagnostics, options=options,
+        timing=dict(total=total, setup=setup_time, taylor=taylor_time, solver=solver_time),
+    )
