@@ -419,6 +419,9 @@ def polynomial_product(first, second, exponents=None):
         raise ValueError(f"the polynomials have {exp_a.shape[1]} and {exp_b.shape[1]} variables")
     if coef_a.shape != (coef_a.shape[0], exp_a.shape[0]) or coef_b.shape != (coef_a.shape[0], exp_b.shape[0]):
         raise ValueError("coefficients must have shape (T,) or (k, T) matching their exponents, with equal k")
+    # Only terms that are present: a table may list monomials above the true degree.
+    keep_a, keep_b = np.any(coef_a != 0, axis=0), np.any(coef_b != 0, axis=0)
+    exp_a, coef_a, exp_b, coef_b = exp_a[keep_a], coef_a[:, keep_a], exp_b[keep_b], coef_b[:, keep_b]
     if exponents is None:
         degree = int(exp_a.sum(axis=1).max(initial=0) + exp_b.sum(axis=1).max(initial=0))
         exponents = monomial_exponents(exp_a.shape[1], degree)

@@ -25,14 +25,16 @@ def dubins(
     initial_deviation=(0.1, 0.1, 0.1),
     state_cost=(10.0, 10.0, 1.0),
     control_cost=0.5,
+    wind=0.0,
 ):
     """A Dubins car on an S-shaped reference, tracked by TVLQR.
 
     The reference starts at the origin heading along +x and is driven open loop by the
     turn rate ω*(t) = 0.8 sin(2π t / T) rad/s, rolled out with RK4 at the knots, so it is
     dynamically consistent. TVLQR uses Q = diag(state_cost), R = control_cost and
-    Q_f = 10 Q. The initial set is the axis-aligned ellipsoid with semi-axes
-    ``initial_deviation`` (m, m, rad).
+    Q_f = Q. The initial set is the axis-aligned ellipsoid with semi-axes
+    ``initial_deviation`` (m, m, rad). With ``wind > 0`` the car is pushed by an unknown
+    constant wind of speed at most ``wind`` (m/s): W = {w : |w| ≤ wind}.
 
     Parameters
     ----------
@@ -48,6 +50,8 @@ def dubins(
         Diagonal of Q.
     control_cost : float
         R.
+    wind : float
+        Bound on the wind speed (m/s); 0 for no disturbance.
 
     Returns
     -------
@@ -66,11 +70,14 @@ def dubins(
     semi_axes = np.asarray(initial_deviation, dtype=float)
     if semi_axes.shape != (3,) or np.any(semi_axes <= 0) or not np.all(np.isfinite(semi_axes)):
         raise ValueError(f"initial_deviation must be three positive numbers, got {initial_deviation}")
-    system = dubins_car(speed)
+    if not wind >= 0:
+        raise ValueError(f"wind must be non-negative, got {wind}")
+    system = dubins_car(speed, wind=wind > 0)
     t = np.linspace(0.0, horizon, int(n_knots))
     u = (0.8 * np.sin(2.0 * np.pi * t / horizon))[:, None]
     reference = rollout(system, np.zeros(3), t, u)
     Q = np.diag(np.asarray(state_cost, dtype=float))
-    P, K = tvlqr(system, reference, Q, np.array([[control_cost]]), 10.0 * Q)
+    P, K = tvlqr(system, reference, Q, np.array([[control_cost]]), Q)
     initial_set = Ellipsoid(np.diag(2.0 / semi_axes**2))
-    return FunnelProblem(system, reference, P, K, initial_set)
+    disturbance_set = Ellipsoid(2.0 / wind**2 * np.eye(2)) if wind > 0 else None
+    return FunnelProblem(system, reference, P, K, initial_set, disturbance_set)

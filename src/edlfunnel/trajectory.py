@@ -27,7 +27,7 @@ import numpy as np
 
 from ._checks import as_finite_array
 
-__all__ = ["Trajectory", "rk4_step", "rollout", "simulate_closed_loop", "CONTROLLERS"]
+__all__ = ["Trajectory", "rk4_step", "rollout", "simulate_closed_loop", "closed_loop_step", "CONTROLLERS"]
 
 CONTROLLERS = ("tracking", "zoh")
 
@@ -193,19 +193,23 @@ def simulate_closed_loop(system, reference, K, x0, w=None, controller="tracking"
     states = np.empty((reference.n_knots, count, n))
     states[0] = x0
     for k in range(reference.n_knots - 1):
-        h = (reference.t[k + 1] - reference.t[k]) / substeps
-        u_ref, gain = reference.u[k], K[k]
-        if controller == "zoh":
-            u_held = u_ref - (states[k] - reference.x[k]) @ gain.T
-            x = states[k]
-            for _ in range(substeps):
-                x = rk4_step(lambda s: system.f(s, u_held, w), x, h)
-        else:
-            x, x_ref = states[k], reference.x[k][None, :]
-            for _ in range(substeps):
-                x, x_ref = _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h)
-        states[k + 1] = x
+        states[k + 1] = closed_loop_step(system, reference, K, k, states[k], w, controller, substeps)
     return states
+
+
+def closed_loop_step(system, reference, K, k, x, w=None, controller="tracking", substeps=1):
+    """States at t_{k+1} of closed-loop trajectories at x (S, n) at t_k; see :func:`simulate_closed_loop`."""
+    h = (reference.t[k + 1] - reference.t[k]) / substeps
+    u_ref, gain = reference.u[k], K[k]
+    if controller == "zoh":
+        u_held = u_ref - (x - reference.x[k]) @ gain.T
+        for _ in range(substeps):
+            x = rk4_step(lambda s: system.f(s, u_held, w), x, h)
+        return x
+    x_ref = reference.x[k][None, :]
+    for _ in range(substeps):
+        x, x_ref = _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h)
+    return x
 
 
 def _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h):

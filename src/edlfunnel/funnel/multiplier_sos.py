@@ -274,7 +274,7 @@ def multiplier_sos(
     --------
     >>> from edlfunnel.scenarios import dubins
     >>> funnel = multiplier_sos(dubins(n_knots=3))
-    >>> funnel.certified, funnel.diagnostics["gram_size"].iloc[1]
+    >>> funnel.certified, int(funnel.diagnostics["gram_size"].iloc[1])
     (True, 10)
     """
     if int(order) != order or order < 1:

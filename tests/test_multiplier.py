@@ -1,0 +1,101 @@
+"""Multiplier (S-procedure) SOS funnel: closed forms, agreement with sampling SOS, size limits."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from edlfunnel import Ellipsoid, FunnelProblem, System, rollout, sampling_sos, tvlqr
+from edlfunnel.funnel.multiplier_sos import _MultiplierProgram, _stage_coefficients, multiplier_sos
+from edlfunnel.funnel.stage import build_stages
+from edlfunnel.polynomials import evaluate_basis
+from edlfunnel.scenarios import dubins
+from test_funnel import closed_form_rho, random_linear_problem
+
+
+def disturbed_dubins(kind="speed", n_knots=11, horizon=3.0, radius=0.02):
+    """Dubins car with two disturbances: speed and turn-rate errors, or additive velocities."""
+    x, y, theta, omega, w1, w2 = sp.symbols("x y theta omega w1 w2")
+    if kind == "speed":
+        rhs = [(1 + w1) * sp.cos(theta), (1 + w1) * sp.sin(theta), omega + w2]
+    else:
+        rhs = [sp.cos(theta) + w1, sp.sin(theta) + w2, omega]
+    system = System.from_sympy([x, y, theta], [omega], rhs, disturbance=[w1, w2])
+    t = np.linspace(0.0, horizon, n_knots)
+    reference = rollout(system, np.zeros(3), t, (0.8 * np.sin(2 * np.pi * t / 6.0))[:, None])
+    Q = np.diag([10.0, 10.0, 1.0])
+    P, K = tvlqr(system, reference, Q, np.array([[0.5]]), 10 * Q)
+    initial = Ellipsoid(np.diag(2.0 / np.full(3, 0.1) ** 2))
+    return FunnelProblem(system, reference, P, K, initial, Ellipsoid(2.0 / radius**2 * np.eye(2)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("order", [1, 3])
+def test_multiplier_sos_matches_the_linear_closed_form(seed, order):
+    rng = np.random.default_rng(seed)
+    problem, A, B = random_linear_problem(rng, n=3 + seed)
+    funnel = multiplier_sos(problem, order=order)
+    exact = closed_form_rho(problem, A, B)
+    assert funnel.certified and funnel.method == "multiplier_sos"
+    np.testing.assert_allclose(funnel.rho, exact, rtol=1e-4)
+    assert np.all(funnel.rho >= exact * (1 - 1e-9))  # rounded up, never below
+
+
+@pytest.mark.parametrize("kind", ["speed", "additive"])
+def test_stage_coefficients_reproduce_the_sampled_stage_function(kind, rng):
+    problem = disturbed_dubins(kind, n_knots=4)
+    stage = build_stages(problem, "paper", 3)[1]
+    program = _MultiplierProgram(3, 2, 2, "CLARABEL", None)
+    coefficients = _stage_coefficients(stage, 0.37, program.exponents)
+    points = rng.standard_normal((50, 5))
+    np.testing.assert_allclose(
+        evaluate_basis(points, program.exponents) @ coefficients, stage.values(points, 0.37), rtol=1e-12, atol=1e-12
+    )
+
+
+def test_multiplier_and_sampling_sos_agree_on_dubins():
+    problem = dubins(n_knots=21)
+    multiplier = multiplier_sos(problem)
+    sampling = sampling_sos(problem)
+    assert multiplier.certified and sampling.certified
+    np.testing.assert_allclose(multiplier.rho, sampling.rho, rtol=1e-4)
+    frame = multiplier.diagnostics
+    assert list(frame.columns[:3]) == ["gram_size", "multiplier_size", "n_coefficients"]
+    assert (frame["gram_size"].iloc[1:] == 10).all() and (frame["n_coefficients"].iloc[1:] == 35).all()
+    assert set(multiplier.timing) >= {"total", "solver"}
+
+
+@pytest.mark.parametrize("kind", ["speed", "additive"])
+def test_multiplier_and_sampling_sos_agree_with_a_disturbance(kind):
+    problem = disturbed_dubins(kind)
+    multiplier = multiplier_sos(problem)
+    sampling = sampling_sos(problem)
+    assert multiplier.certified and sampling.certified
+    np.testing.assert_allclose(multiplier.rho, sampling.rho, rtol=1e-3)
+    # Neither is below the true maximum of the stage function on sphere x ball (brute force).
+    stages = build_stages(problem, "paper", 3)
+    rng = np.random.default_rng(5)
+    z = rng.standard_normal((20000, 3))
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    v = rng.standard_normal((20000, 2))
+    v *= (rng.random(20000) ** 0.5 / np.linalg.norm(v, axis=1))[:, None]
+    v[:10000] /= np.linalg.norm(v[:10000], axis=1, keepdims=True)  # half on the boundary sphere
+    points = np.concatenate([z, v], axis=1)
+    for k in range(problem.n_knots - 1):
+        worst = stages[k].values(points, multiplier.rho[k]).max() * multiplier.rho[k]
+        assert worst <= multiplier.rho[k + 1] * (1 + 1e-9)
+        assert worst >= 0.99 * multiplier.rho[k + 1]  # and the bound is tight
+
+
+def test_too_large_programs_are_refused_before_building():
+    problem = dubins(n_knots=3)
+    with pytest.raises(ValueError, match="too large to solve: Gram size 10 > max_gram_size 9"):
+        multiplier_sos(problem, max_gram_size=9)
+    with pytest.raises(ValueError, match="multiplier_degree"):
+        multiplier_sos(problem, multiplier_degree=1)
+
+
+def test_a_larger_multiplier_degree_gives_the_same_funnel():
+    problem = dubins(n_knots=6)
+    np.testing.assert_allclose(
+        multiplier_sos(problem, multiplier_degree=4).rho, multiplier_sos(problem).rho, rtol=1e-5
+    )
