@@ -11,20 +11,24 @@ with Sampling-Based Invariant Funnels" (IEEE Aerospace 2021). The usual cycle is
    :func:`linear_ellipsoid`), each returning a :class:`Funnel`.
 """
 
-from . import funnel, models, plotting, scenarios
+from . import funnel, models, plotting, scenarios, trajopt
 from .ellipsoids import Ellipsoid
 from .funnel import (
     CertificateError,
     Funnel,
     FunnelProblem,
+    falsify,
     linear_ellipsoid,
     monte_carlo,
+    multiplier_sos,
     sampling_sos,
 )
 from .lqr import TVLQRResult, tvlqr
 from .polynomials import PolynomialMap, evaluate_basis, monomial_exponents
+from .roa import RegionOfAttraction, region_of_attraction
 from .systems import System
 from .trajectory import Trajectory, rollout, simulate_closed_loop
+from .trajopt import ConvergenceReport, PathConstraint, TrajOptOptions, TrajOptProblem, TrajOptResult, solve_trajopt
 
 __all__ = [
     "System",
@@ -41,10 +45,21 @@ __all__ = [
     "Funnel",
     "CertificateError",
     "sampling_sos",
+    "multiplier_sos",
     "monte_carlo",
     "linear_ellipsoid",
+    "falsify",
+    "region_of_attraction",
+    "RegionOfAttraction",
+    "solve_trajopt",
+    "TrajOptProblem",
+    "TrajOptOptions",
+    "TrajOptResult",
+    "PathConstraint",
+    "ConvergenceReport",
     "funnel",
     "models",
     "plotting",
     "scenarios",
+    "trajopt",
 ]

@@ -20,15 +20,21 @@ one RK4 step per interval). Control: bank angle σ with |σ| ≤ 150° and bank 
 stagnation-point heat rate (Sutton–Graves, r_n = 1.1 m) ≤ 70 W/cm² and sensed
 deceleration ≤ 13 Earth g; both are stated design limits of this study (MSL's
 aeroheating margins were set at the shoulder, well above the stagnation-point value;
-13 g keeps the load inside MSL's 10-15 g flown range). Cost (eq. (trajopt_cost)):
-:math:`\tfrac12\sum_k (\Delta\sigma_k/0.5°)^2 + \tfrac12\sum_k (\sigma_k / 90°)^2`, i.e.
+13 g keeps the load inside MSL's 10-15 g flown range). With these limits neither path
+constraint is active on the reference (peaks 59.6 W/cm² and 12.4 g); a 58 W/cm² limit is
+active and met (tested). Cost (eq. (trajopt_cost)):
+:math:`\tfrac12\sum_k (\Delta\sigma_k/5°)^2 + \tfrac12\sum_k (\sigma_k / 90°)^2`, i.e.
 a smooth bank profile that flies as much lift up as the range target allows.
 
 TVLQR and sets (scaled coordinates)
 -----------------------------------
-Bryson weights Q = diag(1/δx²) with δx = (1 km, 1 km, 1 km, 10 m/s, 0.5°, 0.5°)
-(positions as arc lengths), R = 1/(30°)², Q_f = 10 Q, all converted to the scaled
-units. Initial set: axis-aligned ellipsoid with semi-axes 1 km (radius and both
+Bryson weights Q = diag(1/δx²) with δx = (5 km, 5 km, 5 km, 50 m/s, 2°, 2°)
+(positions as arc lengths), R = 1/(10°)², Q_f = Q, all converted to the scaled
+units. (Tighter tolerances or Q_f = 10 Q give gains above 10⁴ rad per scaled unit near
+the parachute point, where the along-track position at fixed time is barely
+controllable, and the linear feedback then leaves its domain of validity; with these
+weights a 2 km / 0.1° / 5 m/s entry error ends within 1 km of the target instead of 29 km
+open loop.) Initial set: axis-aligned ellipsoid with semi-axes 1 km (radius and both
 horizontal directions: ≈ 1.7 km in the worst corner), 3 m/s, 0.05° in γ and ψ. Disturbance
 set W over w = (w_ρ, w_V): semi-axes 0.2 (±20 % density) and 0.2 m/s² of along-track
 specific force (unmodelled winds/drag, ≈ 5 % of Mars surface gravity), scaled.
@@ -36,10 +42,10 @@ specific force (unmodelled winds/drag, ≈ 5 % of Mars surface gravity), scaled.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
-import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -51,7 +57,7 @@ from .ellipsoids import Ellipsoid
 from .funnel.problem import FunnelProblem
 from .lqr import tvlqr
 from .models.entry import EntryModel, entry_outputs, entry_profile, entry_state, entry_system
-from .trajectory import Trajectory, rollout
+from .trajectory import Trajectory, rk4_step, rollout
 from .trajopt import PathConstraint, TrajOptOptions, TrajOptProblem, solve_trajopt
 
 __all__ = [
@@ -95,7 +101,7 @@ class MSLEntrySpec:
     bank_max: float = math.radians(150.0)
     bank_rate_max: float = math.radians(20.0)
     num_knots: int = 121
-    bank_rate_weight: float = 1.0 / math.radians(0.5) ** 2
+    bank_rate_weight: float = 1.0 / math.radians(5.0) ** 2
     bank_weight: float = 1.0 / math.radians(90.0) ** 2
     model: EntryModel = field(default_factory=EntryModel)
 
@@ -143,7 +149,7 @@ def _banked_controls(bank, reversal, t, rate):
     return bank * (1.0 - 2.0 * ramp)
 
 
-def _fly(spec, system, x0, bank, reversal=np.inf, horizon=1.0, steps=2000):
+def _fly(spec, system, x0, bank, reversal=np.inf, horizon=1.0, steps=1000):
     """Fly a bank profile to the target altitude: (trajectory, downrange, crossrange) or None."""
     model = spec.model
     t = np.linspace(0.0, horizon, steps + 1)
@@ -158,8 +164,6 @@ def _fly(spec, system, x0, bank, reversal=np.inf, horizon=1.0, steps=2000):
 
 
 def _rollout_until(system, x0, t, u, r_stop):
-    from .trajectory import rk4_step
-
     xs = [np.asarray(x0, float)]
     for k in range(len(t) - 1):
         h = t[k + 1] - t[k]
@@ -187,7 +191,7 @@ def _initial_guess(spec, system, x0):
             f"flights reach {lift_down[1] / 1e3:.1f}-{lift_up[1] / 1e3:.1f} km"
         )
     lo, hi = 0.0, spec.bank_max
-    for _ in range(25):
+    for _ in range(20):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _fly(spec, system, x0, mid)[1] > spec.target_downrange else (lo, mid)
     bank = sign * 0.5 * (lo + hi)
@@ -196,7 +200,7 @@ def _initial_guess(spec, system, x0):
     _, _, cross_all = _fly(spec, system, x0, bank, reversal=0.0)
     lo, hi = 0.0, tf  # reversal time: crossrange goes from cross_all (early) to cross_none (late)
     if (cross_all - spec.target_crossrange) * (cross_none - spec.target_crossrange) < 0:
-        for _ in range(25):
+        for _ in range(20):
             mid = 0.5 * (lo + hi)
             cross = _fly(spec, system, x0, bank, reversal=mid)[2]
             lo, hi = (mid, hi) if (cross - spec.target_crossrange) * (cross_all - spec.target_crossrange) > 0 else (lo, mid)
@@ -268,8 +272,8 @@ def compute_msl_reference(spec=MSLEntrySpec(), options=None, verbose=False):
         final_time_scale=0.05 * tf,
         control_scale=np.array([math.radians(30.0)]),
     )
-    options = options or TrajOptOptions(trust_radius=2.0, penalty=1e3, max_iterations=80, verbose=verbose,
-                                        tolerance=1e-8, feasibility_tolerance=1e-6)
+    options = options or TrajOptOptions(trust_radius=1.0, penalty=1e3, max_iterations=100, verbose=verbose,
+                                        tolerance=1e-6, feasibility_tolerance=1e-6)
     if verbose and not options.verbose:
         options = dataclasses.replace(options, verbose=True)
     result = solve_trajopt(problem, guess, options)
@@ -314,29 +318,18 @@ def load_msl_reference(path=None):
     (121, 632000.0)
     """
     source = _data_path() if path is None else Path(path)
-    with resources.as_file(source) if path is None else _nullcontext(source) as file:
+    with resources.as_file(source) if path is None else contextlib.nullcontext(source) as file:
         with np.load(file) as data:
             traj = Trajectory(data["t"], data["x"], data["u"])
             meta = json.loads(str(data["meta"]))
     return traj, meta
 
 
-class _nullcontext:
-    def __init__(self, value):
-        self.value = value
-
-    def __enter__(self):
-        return self.value
-
-    def __exit__(self, *exc):
-        return False
-
-
 def msl_entry(
     reference=None,
-    state_tolerance=(1e3, 1e3, 1e3, 10.0, math.radians(0.5), math.radians(0.5)),
-    bank_tolerance=math.radians(30.0),
-    final_weight=10.0,
+    state_tolerance=(5e3, 5e3, 5e3, 50.0, math.radians(2.0), math.radians(2.0)),
+    bank_tolerance=math.radians(10.0),
+    final_weight=1.0,
     initial_deviation=(1e3, 1e3, 1e3, 3.0, math.radians(0.05), math.radians(0.05)),
     disturbance_bounds=(0.2, 0.2),
     model=None,

@@ -11,7 +11,9 @@ import contextlib
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube"]
+from ._entry_plots import plot_entry_profile
+
+__all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube", "plot_entry_profile"]
 
 _LABELS = {
     "sampling_sos": "sampling SOS",

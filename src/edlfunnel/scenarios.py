@@ -14,8 +14,26 @@ from .funnel.problem import FunnelProblem
 from .lqr import tvlqr
 from .models.dubins import dubins_car
 from .trajectory import rollout
+from ._entry_scenario import (
+    MSL_AS_FLOWN,
+    MSLEntrySpec,
+    compute_msl_reference,
+    load_msl_reference,
+    msl_comparison_table,
+    msl_entry,
+    save_msl_reference,
+)
 
-__all__ = ["dubins"]
+__all__ = [
+    "dubins",
+    "msl_entry",
+    "compute_msl_reference",
+    "load_msl_reference",
+    "save_msl_reference",
+    "msl_comparison_table",
+    "MSLEntrySpec",
+    "MSL_AS_FLOWN",
+]
 
 
 def dubins(

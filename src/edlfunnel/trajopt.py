@@ -12,7 +12,11 @@ Mao, Szmuk & Açıkmeşe 2016-2018) on cvxpy + Clarabel, for these reasons:
 * virtual controls on the dynamics and slacks on the path constraints (both
   penalised exactly, in the L1 norm) keep every subproblem feasible, even from a
   poor initial guess; the trust region with an actual/predicted-decrease ratio test
-  makes the iteration monotone in the penalised cost, and deterministic;
+  makes the iteration monotone in the penalised cost, and deterministic; each
+  candidate is *projected* onto the dynamics by re-simulating its controls (the
+  subproblem is a multiple-shooting linearisation, the iterate a single-shooting
+  trajectory), so the iterates are exact rollouts and the L1 kink of the defect
+  penalty cannot stall the trust region;
 * the subproblem is a small QP (≈ 1 900 variables for 121 knots), parametrised once
   for cvxpy (DPP) so that each iteration costs milliseconds to tens of milliseconds.
 
@@ -78,7 +82,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-_DEBUG = False
 
 
 @dataclass(frozen=True)
@@ -192,8 +195,8 @@ class TrajOptOptions:
     min_trust_radius: float = 1e-6
     max_trust_radius: float = 100.0
     penalty: float = 1e4
-    tolerance: float = 1e-7
-    feasibility_tolerance: float = 1e-7
+    tolerance: float = 1e-6
+    feasibility_tolerance: float = 1e-6
     solver: str = "CLARABEL"
     verbose: bool = False
 
@@ -583,15 +586,12 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
         if subproblem.status not in ("optimal", "optimal_inaccurate"):
             status = f"subproblem {subproblem.status}"
             break
-        Xn = Xv.value * xs
         Un = Uv.value * us
         tfn = float(Tv.value) * tf0
+        # Projection: the candidate is the rollout of the new controls, so every iterate
+        # is dynamically exact and only the terminal and path violations remain.
+        Xn = _shoot(sys, x0, Un, tfn, N)
         predicted = phi - subproblem.value
-        if _DEBUG:
-            nu_val = subproblem.variables()
-            print("DEBUG", {v.name(): float(np.abs(v.value).sum()) for v in subproblem.variables()},
-                  "actual defect sum", float(np.abs(ev.defects(Xn, Un, tfn)).sum()),
-                  "term", ev.terminal_violation(Xn), "tf", tfn, "T", float(Tv.value))
         phi_new = ev.penalised(Xn, Un, tfn, options.penalty)
         actual = phi - phi_new
         ratio = actual / predicted if predicted > 0 else 1.0

@@ -8,8 +8,10 @@ disturbance set), then call a solver; each returns a :class:`Funnel`:
 * :func:`linear_ellipsoid`: the initial ellipsoid through the linearised closed loop.
 """
 
+from .falsifier import Falsification, falsify
 from .linear import linear_ellipsoid
 from .monte_carlo import monte_carlo
+from .multiplier_sos import multiplier_sos
 from .problem import FunnelProblem
 from .result import CertificateError, Funnel
 from .sampling_sos import sampling_sos
@@ -20,7 +22,10 @@ __all__ = [
     "Funnel",
     "CertificateError",
     "sampling_sos",
+    "multiplier_sos",
     "monte_carlo",
+    "falsify",
+    "Falsification",
     "linear_ellipsoid",
     "SphereProduct",
     "sphere_hilbert_function",

@@ -76,6 +76,7 @@ __all__ = [
     "entry_outputs",
     "entry_profile",
     "validate_entry_state",
+    "downrange_crossrange",
     "STATE_NAMES",
     "DISTURBANCE_NAMES",
 ]
@@ -433,6 +434,36 @@ def _range_components(theta, phi, x0, radius):
     downrange = radius * np.arctan2(p @ d0, p @ p0)
     crossrange = radius * np.arcsin(np.clip(p @ normal, -1.0, 1.0))
     return downrange, crossrange
+
+
+def downrange_crossrange(x, origin, model=EntryModel()):
+    """Downrange and crossrange (m) of state(s) ``x`` from the great circle of ``origin``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 6)
+        States in the model's coordinates.
+    origin : array_like, shape (6,)
+        State whose position and heading define the great circle (e.g. the entry interface).
+    model : EntryModel
+
+    Returns
+    -------
+    downrange, crossrange : ndarray, shape (...)
+        Arc lengths on the reference sphere; crossrange positive to the left of the
+        initial heading (north for an eastward entry).
+
+    Examples
+    --------
+    >>> x0 = entry_state(125e3, 5845.0, -0.27)
+    >>> x1 = x0.copy(); x1[1] = 0.1
+    >>> [round(float(v) / 1e3, 1) for v in downrange_crossrange(x1, x0)]
+    [339.6, 0.0]
+    """
+    x = validate_entry_state(x, model, "x")
+    origin = validate_entry_state(origin, model, "origin")
+    phys = model.scaling.state_to_physical(x)
+    return _range_components(phys[..., 1], phys[..., 2], model.scaling.state_to_physical(origin), model.planet.radius)
 
 
 def entry_profile(trajectory, model=EntryModel(), w=None, origin=None):

@@ -1,0 +1,184 @@
+"""A primal–dual interior-point method for sampled Gram SDPs with rank-one constraints.
+
+The sampled certificate of one knot is
+
+.. math::
+    \\min_{\\beta,\\, X \\succeq 0}\\ \\beta \\quad\\text{s.t.}\\quad
+    \\beta - b_i^T X b_i = g_i, \\qquad i = 1, \\dots, m,
+
+whose constraint matrices b_i b_iᵀ have rank one, with the dual
+
+.. math::
+    \\max_y\\ g^T y \\quad\\text{s.t.}\\quad \\mathbf 1^T y = 1, \\quad
+    Z(y) = \\textstyle\\sum_i y_i\\, b_i b_i^T \\succeq 0 .
+
+A generic conic solver sees m dense rows of length G² and factors a KKT system of that
+size at every iteration (seconds per knot for G = 55, m = 606). Here the Newton system of
+the HKM direction collapses to an m × m system with the Schur matrix
+
+.. math:: H = \\sum_b (B_b X_b B_b^T) \\circ (B_b Z_b^{-1} B_b^T),
+
+(∘ the entrywise product, B_b the m × G_b matrix of block b of the basis at the samples,
+X = diag(X_b) block diagonal, as a symmetry of the problem allows), bordered by the free
+variable β, so an iteration costs O(m² Σ G_b + m³/3) flops. The dual stays exactly feasible
+(Z = Bᵀ diag(y) B, 1ᵀy = 1, from the uniform y); X, β converge to primal feasibility.
+Mehrotra's predictor–corrector chooses the centring; both solves reuse one Cholesky
+factor of H. The rows must be independent (select them with :func:`independent_rows`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.linalg import block_diag, cho_factor, cho_solve, qr
+
+from .sdp import GramSolution
+
+__all__ = ["RankOneSDP", "independent_rows"]
+
+
+def independent_rows(blocks, rtol=1e-10):
+    """Indices of samples whose constraint rows are linearly independent.
+
+    Parameters
+    ----------
+    blocks : sequence of ndarray, shape (M, G_b)
+        The basis blocks at M samples; row i is (1, vech(b_i b_iᵀ) of every block).
+
+    Returns
+    -------
+    ndarray of int
+        rank-many indices, chosen by column-pivoted QR (a well-conditioned choice).
+    """
+    columns = [np.ones((blocks[0].shape[0], 1))]
+    for values in blocks:
+        upper = np.triu_indices(values.shape[1])
+        columns.append(values[:, upper[0]] * values[:, upper[1]])
+    rows = np.concatenate(columns, axis=1)
+    _, r_factor, pivots = qr(rows.T, mode="economic", pivoting=True)
+    diagonal = np.abs(np.diag(r_factor))
+    rank = int(np.sum(diagonal > diagonal[0] * rtol))
+    return np.sort(pivots[:rank])
+
+
+def _max_step(M, dM):
+    """Largest α ≤ 1 with M + α dM ⪰ 0, for M ≻ 0."""
+    inv = np.linalg.inv(np.linalg.cholesky(M))
+    smallest = np.linalg.eigvalsh(inv @ dM @ inv.T)[0]
+    return 1.0 if smallest >= 0 else min(1.0, -1.0 / smallest)
+
+
+def _sym(M):
+    return 0.5 * (M + M.T)
+
+
+class RankOneSDP:
+    """Solve the sampled Gram SDP above for many right-hand sides g.
+
+    Parameters
+    ----------
+    blocks : sequence of ndarray, shape (m, G_b)
+        The basis blocks at m samples with independent rows; the Gram matrix is
+        block diagonal with one block per entry.
+    tol : float
+        Stop when the primal residual and the relative duality gap are below it. The
+        certified level is rounded up afterwards, so this sets speed, not soundness.
+    max_iter : int
+    """
+
+    def __init__(self, blocks, tol=1e-7, max_iter=60):
+        if isinstance(blocks, np.ndarray):
+            blocks = [blocks]
+        self.blocks = [np.asarray(b, dtype=float) for b in blocks]
+        self.rank = self.blocks[0].shape[0]
+        self.n_samples = self.rank
+        self.sizes = [b.shape[1] for b in self.blocks]
+        self.gram_size = sum(self.sizes)
+        self.tol, self.max_iter = tol, max_iter
+        self.iterations = 0
+
+    def solve(self, g_values):
+        """Minimise β; returns a :class:`~edlfunnel.funnel.sdp.GramSolution` with the block-diagonal Gram."""
+        start = time.perf_counter()
+        blocks, m = self.blocks, self.rank
+        g = np.asarray(g_values, dtype=float)
+        scale = max(1.0, np.max(np.abs(g)))
+        g = g / scale
+        y = np.full(m, 1.0 / m)
+        X = [np.eye(size) for size in self.sizes]
+        beta = float(np.max(g)) + 1.0
+        ones = np.ones(m)
+        total_size = self.gram_size
+        status, best = "max_iterations", None
+        for iteration in range(self.max_iter):
+            Z = [B.T @ (y[:, None] * B) for B in blocks]
+            try:
+                Z_inv = [cho_solve(cho_factor(Zb), np.eye(Zb.shape[0])) for Zb in Z]
+            except np.linalg.LinAlgError:
+                status = "numerical_error"
+                break
+            BX = [B @ Xb for B, Xb in zip(blocks, X)]
+            x_diag = sum(np.einsum("ij,ij->i", BXb, B) for BXb, B in zip(BX, blocks))
+            primal = beta - x_diag - g  # residual of the equalities
+            gap = sum(np.sum(Xb * Zb) for Xb, Zb in zip(X, Z))
+            mu = gap / total_size
+            error = max(np.linalg.norm(primal, np.inf), gap / (1.0 + abs(beta)))
+            if best is None or error < best[0]:
+                best = (error, beta, [Xb.copy() for Xb in X])
+            if error <= self.tol:
+                status = "optimal"
+                break
+            S = [B @ Zi @ B.T for B, Zi in zip(blocks, Z_inv)]
+            H = sum((BXb @ B.T) * Sb for BXb, B, Sb in zip(BX, blocks, S))
+            try:
+                H_chol = cho_factor(H)
+            except np.linalg.LinAlgError:
+                # H loses definiteness only near the optimum, where X and Z become singular;
+                # a tiny diagonal shift keeps the direction (and the check after the solve
+                # decides whether the result is good enough).
+                try:
+                    H_chol = cho_factor(H + 1e-12 * np.trace(H) / m * np.eye(m))
+                except np.linalg.LinAlgError:
+                    status = "numerical_error"
+                    break
+            H_inv_ones = cho_solve(H_chol, ones)
+            s_diag = sum(np.diag(Sb) for Sb in S)
+
+            def direction(target_mu, correction):
+                # Rows b_i' dX b_i of the HKM direction with centring target_mu, bordered by beta.
+                H_inv_h = cho_solve(H_chol, -primal + target_mu * s_diag - x_diag - correction)
+                d_beta = (ones @ H_inv_h) / (ones @ H_inv_ones)
+                d_y = H_inv_h - d_beta * H_inv_ones
+                d_Z = [B.T @ (d_y[:, None] * B) for B in blocks]
+                d_X = [target_mu * Zi - Xb - _sym(Xb @ dZb @ Zi) for Xb, dZb, Zi in zip(X, d_Z, Z_inv)]
+                return d_beta, d_y, d_Z, d_X
+
+            def steps(d_X, d_Z):
+                return (min(_max_step(Xb, dXb) for Xb, dXb in zip(X, d_X)),
+                        min(_max_step(Zb, dZb) for Zb, dZb in zip(Z, d_Z)))
+
+            # Predictor (affine scaling), then Mehrotra's centring and second-order correction.
+            _, _, dZ_a, dX_a = direction(0.0, 0.0)
+            a_p, a_d = steps(dX_a, dZ_a)
+            mu_affine = sum(np.sum((Xb + a_p * dXb) * (Zb + a_d * dZb))
+                            for Xb, dXb, Zb, dZb in zip(X, dX_a, Z, dZ_a)) / total_size
+            sigma = min(1.0, (mu_affine / mu) ** 3)
+            second = [_sym(dXb @ dZb @ Zi) for dXb, dZb, Zi in zip(dX_a, dZ_a, Z_inv)]
+            correction = sum(np.einsum("ij,jk,ik->i", B, sb, B) for B, sb in zip(blocks, second))
+            d_beta, d_y, d_Z, d_X = direction(sigma * mu, correction)
+            d_X = [dXb - sb for dXb, sb in zip(d_X, second)]
+            a_p, a_d = steps(d_X, d_Z)
+            a_p, a_d = min(1.0, 0.95 * a_p), min(1.0, 0.95 * a_d)
+            X = [_sym(Xb + a_p * dXb) for Xb, dXb in zip(X, d_X)]
+            beta = beta + a_p * d_beta
+            y = y + a_d * d_y
+        self.iterations = iteration + 1
+        elapsed = time.perf_counter() - start
+        if status != "optimal" and best is not None and best[0] <= 1e3 * self.tol:
+            # Stalled close to the optimum: hand back the best iterate; the a-posteriori
+            # check of the certificate decides whether it is good enough.
+            status, (_, beta, X) = "optimal_inaccurate", best
+        if status not in ("optimal", "optimal_inaccurate"):
+            return GramSolution(np.nan, np.full((total_size, total_size), np.nan), status, elapsed)
+        return GramSolution(float(beta * scale), block_diag(*X) * scale, status, elapsed)
