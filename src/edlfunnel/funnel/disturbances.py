@@ -28,6 +28,9 @@ class NewtonReport:
 
     Attributes
     ----------
+    affine : bool
+        ĝ is affine in v (zero Hessian at every start): O(x̄) is empty for almost every x̄,
+        and no Newton run is needed.
     starts : int
         Newton runs started.
     converged : int
@@ -38,6 +41,7 @@ class NewtonReport:
         Runs that hit the iteration limit or a singular Hessian.
     """
 
+    affine: bool
     starts: int
     converged: int
     inside: int
@@ -77,10 +81,8 @@ def newton_critical_points(gradient, z, starts, max_iter=50, tol=1e-10, damping=
         active = norm > tol
         if not active.any():
             break
-        try:
-            step = np.linalg.solve(hess[active], grad[active][..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = np.stack([np.linalg.lstsq(H, g, rcond=None)[0] for H, g in zip(hess[active], grad[active])])
+        # Pseudo-inverse: a singular Hessian (a degenerate critical set) still gives a step.
+        step = np.einsum("mij,mj->mi", np.linalg.pinv(hess[active]), grad[active])
         scale = np.ones(step.shape[0])
         idx = np.flatnonzero(active)
         for _ in range(10):
@@ -124,12 +126,17 @@ def paper_disturbance_samples(stage, rho, count, rng, starts_per_point=3, max_it
     z_rep = np.repeat(z, starts_per_point, axis=0)
     directions = sample_unit_sphere(z_rep.shape[0], p, rng)
     starts = directions * rng.random((z_rep.shape[0], 1)) ** (1.0 / p)
-    v, converged = newton_critical_points(lambda y: stage.disturbance_gradient(y, rho), z_rep, starts, max_iter, tol)
+    gradient = lambda y: stage.disturbance_gradient(y, rho)  # noqa: E731
+    grad, hess = gradient(np.concatenate([z_rep, starts], axis=1))
+    if np.max(np.abs(hess)) <= 1e-13 * max(1.0, np.max(np.abs(grad))):
+        report = NewtonReport(affine=True, starts=0, converged=0, inside=0, failed=0)
+        return boundary, report
+    v, converged = newton_critical_points(gradient, z_rep, starts, max_iter, tol)
     keep = converged & (np.linalg.norm(np.where(np.isfinite(v), v, np.inf), axis=1) <= 1.0)
     roots = np.concatenate([z_rep[keep], v[keep]], axis=1)
     if roots.size:
         # Several starts may find the same root of the same z.
         roots = np.unique(np.round(roots, 9), axis=0)
-    report = NewtonReport(starts=int(z_rep.shape[0]), converged=int(converged.sum()),
+    report = NewtonReport(affine=False, starts=int(z_rep.shape[0]), converged=int(converged.sum()),
                           inside=int(roots.shape[0]), failed=int((~converged).sum()))
     return np.concatenate([boundary, roots], axis=0), report

@@ -63,8 +63,11 @@ def independent_rows(blocks, rtol=1e-10):
 
 
 def _max_step(M, dM):
-    """Largest α ≤ 1 with M + α dM ⪰ 0, for M ≻ 0."""
-    inv = np.linalg.inv(np.linalg.cholesky(M))
+    """Largest α ≤ 1 with M + α dM ⪰ 0, for M ≻ 0 (0 when M has lost definiteness to round-off)."""
+    try:
+        inv = np.linalg.inv(np.linalg.cholesky(M))
+    except np.linalg.LinAlgError:
+        return 0.0
     smallest = np.linalg.eigvalsh(inv @ dM @ inv.T)[0]
     return 1.0 if smallest >= 0 else min(1.0, -1.0 / smallest)
 
@@ -169,6 +172,9 @@ class RankOneSDP:
             d_beta, d_y, d_Z, d_X = direction(sigma * mu, correction)
             d_X = [dXb - sb for dXb, sb in zip(d_X, second)]
             a_p, a_d = steps(d_X, d_Z)
+            if a_p == 0.0 and a_d == 0.0:
+                status = "stalled"
+                break
             a_p, a_d = min(1.0, 0.95 * a_p), min(1.0, 0.95 * a_d)
             X = [_sym(Xb + a_p * dXb) for Xb, dXb in zip(X, d_X)]
             beta = beta + a_p * d_beta

@@ -57,6 +57,7 @@ from .._checks import as_generator
 from ..ellipsoids import Ellipsoid
 from ..polynomials import BASIS_FAMILIES, evaluate_basis, monomial_exponents
 from .disturbances import paper_disturbance_samples
+from .ipm import RankOneSDP, independent_rows
 from .result import CertificateError, Funnel
 from .sdp import GramSDP
 from .stage import build_stages
@@ -83,8 +84,9 @@ class SampleSet:
         HF_V(2t), the minimum number of samples.
     exponents : ndarray, shape (G, n_coords)
         Full basis of degree ≤ t.
-    reduction : ndarray, shape (G, G_reduced)
-        b = basis(y) @ reduction spans the restriction of the basis to V.
+    blocks : tuple of (ndarray of int, ndarray)
+        For every diagonal block of the Gram matrix: the rows of ``exponents`` it uses and
+        the reduction matrix (G_b, G_b reduced) onto its restriction to V.
     family : str
     fit_values, fit_pinv : ndarray
         Monomials of degree ≤ 2t independent on V, at the check samples, and the
@@ -95,21 +97,30 @@ class SampleSet:
     check_samples: np.ndarray
     hilbert: int
     exponents: np.ndarray
-    reduction: np.ndarray
+    blocks: tuple
     family: str
     fit_values: np.ndarray
     fit_pinv: np.ndarray
 
+    def basis_blocks(self, points):
+        """The reduced basis blocks at points, a list of arrays (M, G_b)."""
+        values = evaluate_basis(points, self.exponents, self.family)
+        return [values[:, rows] @ reduction for rows, reduction in self.blocks]
+
     def basis(self, points):
-        """Reduced Gram basis at points, shape (M, G_reduced)."""
-        return evaluate_basis(points, self.exponents, self.family) @ self.reduction
+        """The reduced Gram basis at points, blocks side by side, shape (M, G_reduced)."""
+        return np.concatenate(self.basis_blocks(points), axis=1)
 
     @classmethod
-    def draw(cls, sampler, n_coords, degree, family, n_samples, rng, hilbert=None):
+    def draw(cls, sampler, n_coords, degree, family, n_samples, rng, hilbert=None, slack_index=None):
         """Sample V with ``sampler(count, rng)`` (``count`` or more points of V) and prepare the basis.
 
         ``n_samples`` is an absolute count when it is an int, and a multiple of HF when it
-        is a float.
+        is a float. With ``slack_index``, the coordinate s of a lifted ball: the stage
+        function does not depend on s, so the certificate is invariant under s → −s and the
+        Gram matrix can be taken block diagonal, with the basis elements even in s in one
+        block and the odd ones in the other (averaging any certificate over the symmetry
+        gives one of this form).
         """
         identity_monomials = monomial_exponents(n_coords, 2 * degree)
         pool = sampler(2 * identity_monomials.shape[0], rng)
@@ -121,15 +132,23 @@ class SampleSet:
         rank = int(np.sum(diagonal > diagonal[0] * 1e-9))
         hilbert = rank if hilbert is None else hilbert
         exponents = monomial_exponents(n_coords, degree)
-        _, singular, right = np.linalg.svd(evaluate_basis(pool, exponents, family), full_matrices=False)
-        reduction = right[singular > singular[0] * 1e-9].T
+        if slack_index is None:
+            groups = [np.arange(exponents.shape[0])]
+        else:
+            parity = exponents[:, slack_index] % 2
+            groups = [np.flatnonzero(parity == 0), np.flatnonzero(parity == 1)]
+        values = evaluate_basis(pool, exponents, family)
+        blocks = []
+        for rows in groups:
+            _, singular, right = np.linalg.svd(values[:, rows], full_matrices=False)
+            blocks.append((rows, right[singular > singular[0] * 1e-9].T))
         count = math.ceil(n_samples * hilbert) if isinstance(n_samples, float) else int(n_samples)
         if count < 1:
             raise ValueError(f"n_samples must be positive, got {n_samples}")
         samples = sampler(count, rng)
         check = sampler(max(2 * rank, 50), rng)
         fit_values = evaluate_basis(check, identity_monomials[pivots[:rank]], "monomial")
-        return cls(samples, check, hilbert, exponents, reduction, family, fit_values, np.linalg.pinv(fit_values))
+        return cls(samples, check, hilbert, exponents, tuple(blocks), family, fit_values, np.linalg.pinv(fit_values))
 
 
 @dataclass(frozen=True)
@@ -147,15 +166,27 @@ class _StepOutcome:
 
 
 class _Certifier:
-    """A sample set with its Gram SDP: certifies β ≥ ĝ on the variety for a given ĝ."""
+    """A sample set with its Gram SDP: certifies β ≥ ĝ on the variety for a given ĝ.
+
+    ``solver="ipm"`` uses :class:`~edlfunnel.funnel.ipm.RankOneSDP` on an independent subset
+    of the sample rows and the block structure of the basis; any other value is a cvxpy
+    solver name for :class:`~edlfunnel.funnel.sdp.GramSDP` (the generic formulation, with a
+    full Gram matrix).
+    """
 
     def __init__(self, sample_set, solver, solver_options):
         self.sample_set = sample_set
-        self.sdp = GramSDP(sample_set.basis(sample_set.samples), "upper", solver, solver_options)
+        blocks = sample_set.basis_blocks(sample_set.samples)
+        if solver == "ipm":
+            self.rows = independent_rows(blocks)
+            self.sdp = RankOneSDP([b[self.rows] for b in blocks], **dict(solver_options or {}))
+        else:
+            self.rows = slice(None)
+            self.sdp = GramSDP(np.concatenate(blocks, axis=1), "upper", solver, solver_options)
 
     def certify(self, evaluate, tol):
         sample_set = self.sample_set
-        solution = self.sdp.solve(evaluate(sample_set.samples))
+        solution = self.sdp.solve(evaluate(sample_set.samples[self.rows]))
         sizes = dict(samples=sample_set.samples.shape[0], rows=self.sdp.rank, gram_size=self.sdp.gram_size)
         if not np.isfinite(solution.beta):
             return _StepOutcome(np.nan, np.nan, np.inf, np.inf, solution.status, solution.solve_time, False, **sizes)
@@ -197,7 +228,7 @@ def sampling_sos(
     n_samples=None,
     sample_factor=1.5,
     seed=0,
-    solver="CLARABEL",
+    solver="ipm",
     solver_options=None,
     tol=1e-6,
     max_rounds=2,
@@ -236,8 +267,11 @@ def sampling_sos(
     seed : int or numpy.random.Generator
         Seed of every random choice.
     solver : str
-        cvxpy solver name (default Clarabel).
+        ``"ipm"`` (default): the structured interior-point method of
+        :mod:`edlfunnel.funnel.ipm`; or a cvxpy solver name (``"CLARABEL"``, ``"SCS"``) for
+        the generic formulation, the reference the fast one is checked against.
     solver_options : dict, optional
+        Passed to :class:`~edlfunnel.funnel.ipm.RankOneSDP` or to the cvxpy solver.
     tol : float
         Largest accepted fresh-sample residual, relative to max(1, β).
     max_rounds : int
@@ -283,7 +317,8 @@ def sampling_sos(
     requested = float(sample_factor) if n_samples is None else int(n_samples)
 
     def certifier_for(sampler, n_coords, count, hilbert=None):
-        sample_set = SampleSet.draw(sampler, n_coords, degree, basis, count, rng, hilbert)
+        slack = n_coords - 1 if system.p and not paper_disturbances else None
+        sample_set = SampleSet.draw(sampler, n_coords, degree, basis, count, rng, hilbert, slack)
         return _Certifier(sample_set, solver, solver_options)
 
     if paper_disturbances:
@@ -326,7 +361,8 @@ def sampling_sos(
                 certifier = shared = certifier_for(variety.sample, variety.n_coords, doubled,
                                                    certifier.sample_set.hilbert)
         if paper_disturbances:
-            newton_rows.append(dict(knot=k, newton_starts=sum(r.starts for r in reports),
+            newton_rows.append(dict(knot=k, affine_in_w=int(all(r.affine for r in reports)),
+                                    newton_starts=sum(r.starts for r in reports),
                                     roots_inside=sum(r.inside for r in reports),
                                     newton_failed=sum(r.failed for r in reports)))
         return outcome, rounds
