@@ -290,7 +290,7 @@ def region_of_attraction(
 
     References
     ----------
-    shen2020sampling, tedrake_underactuated, parrilo2000
+    Shen2020, TedrakeUnderactuated, Parrilo2000
 
     Examples
     --------

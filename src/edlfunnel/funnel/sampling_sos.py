@@ -186,7 +186,10 @@ class _Certifier:
 
     def certify(self, evaluate, tol):
         sample_set = self.sample_set
-        solution = self.sdp.solve(evaluate(sample_set.samples[self.rows]))
+        values = evaluate(sample_set.samples[self.rows])
+        if not np.all(np.isfinite(values)):
+            raise FloatingPointError("the stage function is not finite on the samples")
+        solution = self.sdp.solve(values)
         sizes = dict(samples=sample_set.samples.shape[0], rows=self.sdp.rank, gram_size=self.sdp.gram_size)
         if not np.isfinite(solution.beta):
             return _StepOutcome(np.nan, np.nan, np.inf, np.inf, solution.status, solution.solve_time, False, **sizes)
@@ -384,7 +387,10 @@ def sampling_sos(
             raise ValueError(f"initial_level must be positive and finite, got {initial_level}")
         for k in range(N - 1):
             solves_before = solves
-            outcome, rounds = bound(k, rho[k])
+            try:
+                outcome, rounds = bound(k, rho[k])
+            except FloatingPointError as err:
+                raise CertificateError(f"step {k} -> {k + 1}: {err} (rho_k = {rho[k]:.3g})", knot=k) from None
             accept(k, outcome)
             beta = outcome.beta if outcome.ok else outcome.raw_beta
             if not beta > 0:
