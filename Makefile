@@ -9,6 +9,10 @@ STAMP  := $(VENV)/.installed
 
 # Keep the venv's own kernelspec ahead of any user-level one.
 export JUPYTER_PREFER_ENV_PATH := 1
+# The SDPs are small dense kernels: OpenBLAS threads only contend for the two cores.
+# Measured on this machine (entry funnel, 120 knots): 0.13 s per knot with one thread,
+# 4.5 s per knot with the default threads while another process was busy.
+export OPENBLAS_NUM_THREADS := 1
 
 .PHONY: all test book venv clean
 
@@ -25,8 +29,11 @@ $(STAMP): requirements.txt pyproject.toml | $(PY)
 	$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (edlfunnel)"
 	touch $@
 
+# The notebooks run once, in the quick book build (which fails on any cell error); their
+# papermill smoke tests in tests/test_notebooks.py are deselected here to avoid running
+# every chapter twice (run them with `.venv/bin/python -m pytest -m notebooks`).
 test: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest -q
+	MPLBACKEND=Agg $(PY) -m pytest -q -m "not notebooks"
 	$(PY) scripts/build_book.py --quick
 
 book: $(STAMP)

@@ -6,6 +6,15 @@
 format: jb-book
 root: intro
 chapters:
+  - file: chapters/introduction
+  - file: chapters/sos_programming
+  - file: chapters/lyapunov_roa_funnels
+  - file: chapters/stage_constraint
+  - file: chapters/sampling_strategy
+  - file: chapters/disturbances
   - file: chapters/dubins_funnel
+  - file: chapters/entry_reference
+  - file: chapters/entry_funnel
+  - file: chapters/discussion
   - file: references
   - file: status

@@ -11,9 +11,10 @@ import contextlib
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ._entry_plots import plot_entry_profile
+from ._entry_plots import landing_footprint, plot_entry_profile, plot_footprint
 
-__all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube", "plot_entry_profile"]
+__all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube", "plot_stage_slice", "stage_derivative",
+           "plot_entry_profile", "plot_footprint", "landing_footprint"]
 
 _LABELS = {
     "sampling_sos": "sampling SOS",
@@ -138,4 +139,76 @@ def plot_tube(funnel, dims=(0, 1, 2), trajectories=None, ax=None, every=3, max_t
             ax.plot(shown[:, s, dims[0]], shown[:, s, dims[1]], shown[:, s, dims[2]], color="0.4", lw=0.4, alpha=0.5)
     ref = funnel.reference.x
     ax.plot(ref[:, dims[0]], ref[:, dims[1]], ref[:, dims[2]], "k", lw=2)
+    return fig, ax
+
+
+def stage_derivative(problem, k, xbar):
+    """The paper's V̇_k at deviations x̄ (nominal w = 0), shape (M,).
+
+    V̇_k(x̄) = ½ x̄ᵀ (P_{k+1} − P_k) x̄ / Δt + x̄ᵀ P_k [f_k(x*_k + x̄) − f_k(x*_k)], the time
+    derivative of V along the closed loop with the finite-difference Ṗ of Appendix A.
+    """
+    system, ref = problem.system, problem.reference
+    dt = ref.t[k + 1] - ref.t[k]
+    u = ref.u[k] - xbar @ problem.K[k].T
+    growth = system.f(ref.x[k] + xbar, u) - system.f(ref.x[k], ref.u[k])
+    change = 0.5 * np.einsum("mi,ij,mj->m", xbar, problem.P[k + 1] - problem.P[k], xbar) / dt
+    return change + np.einsum("mi,mi->m", growth, xbar @ problem.P[k])
+
+
+def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=None, n_samples=40,
+                     n_grid=201, seed=0, ax=None):
+    """A 2-D slice of B_k with its samples, over the 0-sublevel set of V̇_k (the paper's Figure 4).
+
+    The plane through x*_k spanned by the state coordinates ``dims`` cuts the boundary
+    B_k = {V_k = ρ_k} in an ellipse (shape: the principal submatrix of P_k). Samples of
+    this slice of the variety are drawn by the rescaling of the paper's eq.
+    (sampling_x_bar), and V̇_k is evaluated on a grid of the plane.
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    funnel : Funnel
+        Gives ρ_k.
+    k : int
+        Knot.
+    dims : pair of int
+        State coordinates spanning the plane.
+    units : pair of float
+        Divide the coordinates by these for the axes (e.g. to show km, m/s).
+    labels : pair of str, optional
+        Axis labels.
+    n_samples, n_grid : int
+    seed : int or numpy.random.Generator
+
+    Returns
+    -------
+    fig, ax
+    """
+    from ._checks import as_generator
+
+    fig, ax = _axes(ax)
+    dims, units = list(dims), np.asarray(units, dtype=float)
+    n = problem.system.n
+    shape = problem.P[k][np.ix_(dims, dims)] / funnel.rho[k]
+    extent = 1.3 * np.sqrt(2.0 * np.diag(np.linalg.inv(shape)))
+    a, b = np.meshgrid(np.linspace(-extent[0], extent[0], n_grid), np.linspace(-extent[1], extent[1], n_grid))
+    xbar = np.zeros((a.size, n))
+    xbar[:, dims[0]], xbar[:, dims[1]] = a.ravel(), b.ravel()
+    vdot = stage_derivative(problem, k, xbar).reshape(a.shape)
+    ax.contourf(a / units[0], b / units[1], vdot, levels=[vdot.min(), 0.0], colors=["C2"], alpha=0.25)
+    ax.contour(a / units[0], b / units[1], vdot, levels=[0.0], colors=["C2"], linewidths=1.0)
+    angle = np.linspace(0.0, 2 * np.pi, 400)
+    # eq. (sampling_x_bar): a random direction rescaled onto 1/2 x' (P/rho) x = 1.
+    for directions, style in ((np.stack([np.cos(angle), np.sin(angle)], 1), "-"),
+                              (as_generator(seed).standard_normal((n_samples, 2)), "o")):
+        scale = np.sqrt(0.5 * np.einsum("mi,ij,mj->m", directions, shape, directions))
+        points = directions / scale[:, None]
+        ax.plot(points[:, 0] / units[0], points[:, 1] / units[1], style, color="C0", ms=4,
+                lw=1.5, label=r"$B_k$ slice" if style == "-" else "samples")
+    ax.plot([], [], color="C2", lw=6, alpha=0.25, label=r"$\dot V_k \leq 0$")
+    if labels is not None:
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+    ax.legend(loc="upper right")
     return fig, ax

@@ -136,7 +136,9 @@ def paper_disturbance_samples(stage, rho, count, rng, starts_per_point=3, max_it
     roots = np.concatenate([z_rep[keep], v[keep]], axis=1)
     if roots.size:
         # Several starts may find the same root of the same z.
-        roots = np.unique(np.round(roots, 9), axis=0)
+        # (the rounded copy only identifies duplicates: the kept points stay exactly on the variety).
+        _, first = np.unique(np.round(roots, 8), axis=0, return_index=True)
+        roots = roots[np.sort(first)]
     report = NewtonReport(affine=False, starts=int(z_rep.shape[0]), converged=int(converged.sum()),
                           inside=int(roots.shape[0]), failed=int((~converged).sum()))
     return np.concatenate([boundary, roots], axis=0), report

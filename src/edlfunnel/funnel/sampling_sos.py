@@ -45,6 +45,7 @@ with ``stage="paper"`` for a condition that is first order in Δt. :func:`monte_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -176,21 +177,34 @@ class _Certifier:
 
     def __init__(self, sample_set, solver, solver_options):
         self.sample_set = sample_set
-        blocks = sample_set.basis_blocks(sample_set.samples)
+        self._blocks = sample_set.basis_blocks(sample_set.samples)
+        self._generic = None
         if solver == "ipm":
-            self.rows = independent_rows(blocks)
-            self.sdp = RankOneSDP([b[self.rows] for b in blocks], **dict(solver_options or {}))
+            self.rows = independent_rows(self._blocks)
+            self.sdp = RankOneSDP([b[self.rows] for b in self._blocks], **dict(solver_options or {}))
         else:
             self.rows = slice(None)
-            self.sdp = GramSDP(np.concatenate(blocks, axis=1), "upper", solver, solver_options)
+            self.sdp = self._generic = GramSDP(np.concatenate(self._blocks, axis=1), "upper", solver, solver_options)
 
     def certify(self, evaluate, tol):
+        outcome = self._certify(self.sdp, self.rows, evaluate, tol)
+        if not outcome.ok and self._generic is None:
+            # The structured IPM stalls on rare, badly conditioned steps; the generic
+            # formulation with Clarabel is slower but robust, and the same check applies.
+            self._generic = GramSDP(np.concatenate(self._blocks, axis=1), "upper", "CLARABEL")
+            fallback = self._certify(self._generic, slice(None), evaluate, tol)
+            if fallback.ok or not np.isfinite(outcome.raw_beta):
+                outcome = dataclasses.replace(fallback, status=f"{fallback.status} (Clarabel fallback)",
+                                              solve_time=outcome.solve_time + fallback.solve_time)
+        return outcome
+
+    def _certify(self, sdp, rows, evaluate, tol):
         sample_set = self.sample_set
-        values = evaluate(sample_set.samples[self.rows])
+        values = evaluate(sample_set.samples[rows])
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the stage function is not finite on the samples")
-        solution = self.sdp.solve(values)
-        sizes = dict(samples=sample_set.samples.shape[0], rows=self.sdp.rank, gram_size=self.sdp.gram_size)
+        solution = sdp.solve(values)
+        sizes = dict(samples=sample_set.samples.shape[0], rows=sdp.rank, gram_size=sdp.gram_size)
         if not np.isfinite(solution.beta):
             return _StepOutcome(np.nan, np.nan, np.inf, np.inf, solution.status, solution.solve_time, False, **sizes)
         eigval, eigvec = np.linalg.eigh(solution.gram)

@@ -1,0 +1,155 @@
+"""Disturbances, backward funnels, the discrete stage and the falsifier."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import edlfunnel as ef
+from edlfunnel.funnel.disturbances import newton_critical_points, paper_disturbance_samples
+from edlfunnel.funnel.stage import DiscreteStage, PaperStage
+from edlfunnel.funnel.varieties import SphereProduct
+from edlfunnel.trajectory import closed_loop_step
+
+
+@pytest.fixture(scope="module")
+def nonlinear_in_w():
+    """A damped oscillator whose damping and stiffness depend nonlinearly on w."""
+    x, v, u, w = sp.symbols("x v u w")
+    system = ef.System.from_sympy([x, v], [u], [v, -(1 + 0.5 * w + 0.8 * w**2) * x - 0.4 * sp.exp(w) * v + u], [w])
+    t = np.linspace(0.0, 2.0, 21)
+    reference = ef.rollout(system, np.array([1.0, 0.0]), t, np.zeros((21, 1)))
+    P, K = ef.tvlqr(system, reference, np.eye(2), np.eye(1), np.eye(2))
+    return ef.FunnelProblem(system, reference, P, K, ef.Ellipsoid(2 / 0.05**2 * np.eye(2)),
+                            ef.Ellipsoid(2 / 0.3**2 * np.eye(1)))
+
+
+def test_newton_roots_are_critical_points(nonlinear_in_w):
+    stage = PaperStage(nonlinear_in_w, 5, 3)
+    rho = nonlinear_in_w.initial_rho()
+    points, report = paper_disturbance_samples(stage, rho, 60, np.random.default_rng(1))
+    assert not report.affine and report.inside > 0
+    roots = points[60:]  # after the boundary samples
+    h = 1e-6
+    plus, minus = roots.copy(), roots.copy()
+    plus[:, -1] += h
+    minus[:, -1] -= h
+    derivative = (stage.values(plus, rho) - stage.values(minus, rho)) / (2 * h)
+    scale = np.max(np.abs(stage.values(roots, rho)))
+    assert np.max(np.abs(derivative)) < 1e-6 * scale
+    assert np.all(np.abs(roots[:, -1]) <= 1.0)
+
+
+def test_newton_converges_on_a_quadratic():
+    # d/dv of -(v - c)^2 / 2 is zero at v = c: one Newton step from anywhere.
+    c = np.array([[0.3, -0.2]])
+
+    def gradient(y):
+        v = y[:, 1:]
+        return -(v - c), -np.broadcast_to(np.eye(2), (y.shape[0], 2, 2))
+
+    v, converged = newton_critical_points(gradient, np.zeros((5, 1)), np.random.default_rng(0).standard_normal((5, 2)))
+    assert converged.all()
+    np.testing.assert_allclose(v, np.repeat(c, 5, axis=0), atol=1e-12)
+
+
+def test_lifted_funnel_is_never_below_the_falsifier(nonlinear_in_w):
+    funnel = ef.sampling_sos(nonlinear_in_w)
+    assert funnel.certified
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=16, pool=500)
+    assert verdict.max_margin <= 1e-9
+    # The search is not idle: it gets close to the certified level.
+    assert verdict.frame["margin"].max() > -1e-3
+
+
+def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
+    # On this system the union of the boundary samples and the Newton roots is badly
+    # conditioned at some steps; the route must then raise, never return a wrong funnel.
+    try:
+        funnel = ef.sampling_sos(nonlinear_in_w, disturbance_sampling="paper")
+    except ef.CertificateError as err:
+        assert err.knot is not None
+    else:
+        assert funnel.certified
+        verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=16, pool=500)
+        assert verdict.max_margin <= 1e-9
+
+
+def test_lifted_and_paper_disturbance_sampling_agree_for_additive_wind():
+    problem = ef.scenarios.dubins(n_knots=21, wind=0.01)
+    lifted = ef.sampling_sos(problem, disturbance_sampling="lifted")
+    paper = ef.sampling_sos(problem, disturbance_sampling="paper")
+    assert lifted.certified and paper.certified
+    # Two different SDPs, each rounded up per step by its own residual bound (~1e-6).
+    np.testing.assert_allclose(lifted.rho, paper.rho, rtol=1e-4)
+    # Additive wind: the stage is affine in w, there are no interior critical points.
+    assert (paper.diagnostics["affine_in_w"].iloc[1:] == 1).all()
+
+
+def test_monte_carlo_stays_inside_the_disturbed_funnel(nonlinear_in_w):
+    funnel = ef.sampling_sos(nonlinear_in_w, stage="discrete")
+    mc = ef.monte_carlo(nonlinear_in_w, n_samples=3000, seed=2)
+    assert np.all(mc.rho <= funnel.rho)
+
+
+def test_backward_funnel_is_consistent_with_the_forward_one():
+    problem = ef.scenarios.dubins(n_knots=21)
+    forward = ef.sampling_sos(problem)
+    backward = ef.sampling_sos(problem, direction="backward", goal=forward.rho[-1], backward_rtol=1e-5)
+    assert backward.certified
+    # Backward from the forward end point recovers the forward funnel (bisection tolerance per step).
+    np.testing.assert_allclose(backward.rho, forward.rho, rtol=21 * 1e-5 + 1e-6)
+    # And a forward funnel started at the backward first level stays inside the backward one.
+    again = ef.sampling_sos(problem, initial_level=backward.rho[0])
+    assert np.all(again.rho <= backward.rho * (1 + 1e-9))
+
+
+def test_backward_goal_as_an_ellipsoid():
+    problem = ef.scenarios.dubins(n_knots=6)
+    goal = ef.Ellipsoid(2 / 0.05**2 * np.eye(3))
+    funnel = ef.sampling_sos(problem, direction="backward", goal=goal)
+    # The last slice is the largest one inside the goal: its worst point touches it.
+    worst = funnel.slice(-1).sample_boundary(20_000, 0) - problem.reference.x[-1]
+    assert goal.value(worst).max() == pytest.approx(1.0, rel=1e-3)
+    with pytest.raises(ValueError, match="goal"):
+        ef.sampling_sos(problem, direction="backward")
+
+
+def test_discrete_stage_matches_an_exact_rk4_step_on_a_polynomial_system(nonlinear_in_w):
+    # For small deviations the Taylor-expanded RK4 map agrees with the simulated step to order r + 1.
+    stage = DiscreteStage(nonlinear_in_w, 3, 3)
+    rho = 1e-4
+    y = SphereProduct((2, 2)).sample(50, 0)
+    y[:, 2] *= 1e-2  # small disturbances too, so the truncation error is of order 4 in both
+    xbar, w = stage.physical(y, rho)
+    ref = nonlinear_in_w.reference
+    after = closed_loop_step(nonlinear_in_w.system, ref, nonlinear_in_w.K, 3, ref.x[3] + xbar, w) - ref.x[4]
+    exact = 0.5 * np.einsum("mi,ij,mj->m", after, nonlinear_in_w.P[4], after) / rho
+    np.testing.assert_allclose(stage.values(y, rho), exact, rtol=1e-6)
+
+
+def test_paper_stage_is_first_order_and_the_discrete_one_is_not():
+    problem = ef.scenarios.dubins(n_knots=31)
+    paper = ef.sampling_sos(problem)
+    discrete = ef.sampling_sos(problem, stage="discrete")
+    kwargs = dict(condition="flow", n_starts=8, pool=300, iterations=30)
+    assert ef.falsify(problem, paper, **kwargs).max_margin > 1e-3  # the exact flow leaves the paper's funnel
+    assert ef.falsify(problem, discrete, **kwargs).max_margin <= 1e-7
+
+
+def test_falsifier_finds_a_deliberately_wrong_funnel():
+    problem = ef.scenarios.dubins(n_knots=11)
+    funnel = ef.sampling_sos(problem)
+    wrong = dataclasses.replace(funnel, rho=funnel.rho * np.r_[1.0, np.full(10, 0.98)])
+    assert ef.falsify(problem, wrong, condition="stage", dynamics="taylor").violated
+
+
+def test_options_are_validated():
+    problem = ef.scenarios.dubins(n_knots=6, wind=0.01)
+    with pytest.raises(ValueError, match="disturbance_sampling"):
+        ef.sampling_sos(problem, disturbance_sampling="exact")
+    with pytest.raises(ValueError, match="needs stage='paper'"):
+        ef.sampling_sos(problem, stage="discrete", disturbance_sampling="paper")
+    with pytest.raises(ValueError, match="condition"):
+        ef.falsify(problem, ef.sampling_sos(problem), condition="energy")
