@@ -15,6 +15,7 @@ chapters:
   - file: chapters/dubins_funnel
   - file: chapters/entry_reference
   - file: chapters/entry_funnel
+  - file: chapters/comparing_methods
   - file: chapters/discussion
   - file: references
   - file: status

@@ -11,7 +11,7 @@ with Sampling-Based Invariant Funnels" (IEEE Aerospace 2021). The usual cycle is
    :func:`linear_ellipsoid`), each returning a :class:`Funnel`.
 """
 
-from . import funnel, models, plotting, scenarios, trajopt
+from . import bench, funnel, models, plotting, scenarios, trajopt
 from .ellipsoids import Ellipsoid
 from .funnel import (
     CertificateError,
@@ -57,6 +57,7 @@ __all__ = [
     "TrajOptResult",
     "PathConstraint",
     "ConvergenceReport",
+    "bench",
     "funnel",
     "models",
     "plotting",

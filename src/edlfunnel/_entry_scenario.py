@@ -64,6 +64,8 @@ __all__ = [
     "MSLEntrySpec",
     "MSL_AS_FLOWN",
     "msl_entry",
+    "msl_entry_funnel",
+    "MSL_DISPERSIONS",
     "compute_msl_reference",
     "load_msl_reference",
     "save_msl_reference",
@@ -399,6 +401,37 @@ def msl_entry(
     disturbance_set = Ellipsoid(np.diag(2.0 / w_semi**2))
     return FunnelProblem(system, reference, P, K, initial_set, disturbance_set)
 
+
+
+#: MSL-size entry-interface dispersions (semi-axes: m, m, m, m/s, rad, rad), the defaults of
+#: :func:`msl_entry`.
+MSL_DISPERSIONS = (1e3, 1e3, 1e3, 3.0, math.radians(0.05), math.radians(0.05))
+
+
+def msl_entry_funnel(dispersion_scale=0.2, disturbance_bounds=(0.02, 0.02)):
+    """The entry problem whose funnel the book certifies.
+
+    :func:`msl_entry` with the initial set scaled to ``dispersion_scale`` × MSL_DISPERSIONS
+    and the disturbance set W of semi-axes ``disturbance_bounds``. With the MSL-size sets the
+    ellipsoidal funnel cannot be certified through peak deceleration (the entry funnel
+    chapter shows where it fails); these are the defaults for which it is, with
+    ``sampling_sos(problem, stage="discrete", order=2)``.
+
+    Parameters
+    ----------
+    dispersion_scale : float
+        Fraction of the MSL-size dispersions.
+    disturbance_bounds : tuple of 2 float
+        Relative density error and along-track specific force (m/s²).
+
+    Returns
+    -------
+    FunnelProblem
+    """
+    if not (np.isfinite(dispersion_scale) and dispersion_scale > 0):
+        raise ValueError(f"dispersion_scale must be positive, got {dispersion_scale}")
+    deviation = tuple(dispersion_scale * np.asarray(MSL_DISPERSIONS))
+    return msl_entry(initial_deviation=deviation, disturbance_bounds=disturbance_bounds)
 
 def msl_comparison_table(profile):
     """Key numbers of an entry profile beside MSL as flown (Way2013).

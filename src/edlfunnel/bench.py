@@ -96,25 +96,20 @@ SCALING_COLUMNS = ["n", "method", "knots", "per_knot_ms", "solve_ms", "gram_size
 TARGETS = {"entry_sampling_s": 10.0, "monte_carlo_s": 5.0, "solver_share": 0.70, "paper_entry_s": 60.0}
 """Issue 5's targets: entry funnel (s), Monte Carlo 10⁴ (s), solver share; the paper's time."""
 
-ENTRY_DEVIATION_FRACTION = 0.2
-ENTRY_DEVIATION_BASE = (1e3, 1e3, 1e3, 3.0, math.radians(0.05), math.radians(0.05))
-ENTRY_DISTURBANCE_BOUNDS = (0.04, 0.04)
 
 
 def entry_problem():
     """The entry funnel problem of the book's entry chapter.
 
-    The MSL entry of :func:`~edlfunnel.scenarios.msl_entry` with an initial deviation of
-    0.2 × (1 km, 1 km, 1 km, 3 m/s, 0.05°, 0.05°) and disturbance bounds (0.04, 0.04).
+    :func:`~edlfunnel.scenarios.msl_entry_funnel` with its defaults.
 
     Returns
     -------
     FunnelProblem
     """
-    from .scenarios import msl_entry
+    from .scenarios import msl_entry_funnel
 
-    deviation = tuple(ENTRY_DEVIATION_FRACTION * np.asarray(ENTRY_DEVIATION_BASE))
-    return msl_entry(initial_deviation=deviation, disturbance_bounds=ENTRY_DISTURBANCE_BOUNDS)
+    return msl_entry_funnel()
 
 
 def slice_problem(problem, n_knots):

@@ -16,17 +16,21 @@ from .models.dubins import dubins_car
 from .trajectory import rollout
 from ._entry_scenario import (
     MSL_AS_FLOWN,
+    MSL_DISPERSIONS,
     MSLEntrySpec,
     compute_msl_reference,
     load_msl_reference,
     msl_comparison_table,
     msl_entry,
+    msl_entry_funnel,
     save_msl_reference,
 )
 
 __all__ = [
     "dubins",
     "msl_entry",
+    "msl_entry_funnel",
+    "MSL_DISPERSIONS",
     "compute_msl_reference",
     "load_msl_reference",
     "save_msl_reference",
