@@ -199,9 +199,13 @@ def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=N
     ax.contourf(a / units[0], b / units[1], vdot, levels=[vdot.min(), 0.0], colors=["C2"], alpha=0.25)
     ax.contour(a / units[0], b / units[1], vdot, levels=[0.0], colors=["C2"], linewidths=1.0)
     angle = np.linspace(0.0, 2 * np.pi, 400)
-    # eq. (sampling_x_bar): a random direction rescaled onto 1/2 x' (P/rho) x = 1.
+    # Directions drawn in whitened coordinates (shape = C C'), so that both the outline and
+    # the samples spread evenly along the very elongated ellipse of the scaled state.
+    inverse_chol_t = np.linalg.inv(np.linalg.cholesky(shape)).T
     for directions, style in ((np.stack([np.cos(angle), np.sin(angle)], 1), "-"),
                               (as_generator(seed).standard_normal((n_samples, 2)), "o")):
+        directions = directions @ inverse_chol_t.T
+        # eq. (sampling_x_bar): a random point rescaled onto 1/2 x' (P/rho) x = 1.
         scale = np.sqrt(0.5 * np.einsum("mi,ij,mj->m", directions, shape, directions))
         points = directions / scale[:, None]
         ax.plot(points[:, 0] / units[0], points[:, 1] / units[1], style, color="C0", ms=4,

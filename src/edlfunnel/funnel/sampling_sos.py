@@ -67,6 +67,7 @@ from .varieties import SphereProduct
 __all__ = ["sampling_sos", "SampleSet"]
 
 DIRECTIONS = ("forward", "backward")
+_FALLBACK_MAX_ROWS = 300
 DISTURBANCE_SAMPLING = ("lifted", "paper")
 FAILURE_MODES = ("raise", "flag")
 
@@ -188,9 +189,11 @@ class _Certifier:
 
     def certify(self, evaluate, tol):
         outcome = self._certify(self.sdp, self.rows, evaluate, tol)
-        if not outcome.ok and self._generic is None:
+        if not outcome.ok and self._generic is None and self.sdp.rank <= _FALLBACK_MAX_ROWS:
             # The structured IPM stalls on rare, badly conditioned steps; the generic
             # formulation with Clarabel is slower but robust, and the same check applies.
+            # (Above a few hundred rows the generic solve costs seconds to minutes: there
+            # a failed step is reported, not retried.)
             self._generic = GramSDP(np.concatenate(self._blocks, axis=1), "upper", "CLARABEL")
             fallback = self._certify(self._generic, slice(None), evaluate, tol)
             if fallback.ok or not np.isfinite(outcome.raw_beta):
