@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from scipy.linalg import eigh
 
 from edlfunnel import CertificateError, Ellipsoid, FunnelProblem, Trajectory, linear_ellipsoid, monte_carlo, sampling_sos
+from edlfunnel._book_foundations import linear_closed_form_rho
 from edlfunnel.funnel import SphereProduct, sphere_hilbert_function
 from edlfunnel.scenarios import dubins
 from test_lqr import linear_system
@@ -25,17 +25,6 @@ def random_linear_problem(rng, n=3, N=12, dt=0.02):
     return FunnelProblem(system, reference, P, K, Ellipsoid(random_spd(rng, n))), A, B
 
 
-def closed_form_rho(problem, A, B):
-    """rho_1 = lambda_max(P_1, M_1); rho_{k+1} = rho_k lambda_max(P_{k+1} + dt (Acl' P_k + P_k Acl), P_k)."""
-    rho = [eigh(problem.P[0], problem.initial_set.shape, eigvals_only=True)[-1]]
-    for k in range(problem.n_knots - 1):
-        Acl = A - B @ problem.K[k]
-        dt = problem.t[k + 1] - problem.t[k]
-        M = problem.P[k + 1] + dt * (Acl.T @ problem.P[k] + problem.P[k] @ Acl)
-        rho.append(rho[-1] * eigh(M, problem.P[k], eigvals_only=True)[-1])
-    return np.array(rho)
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("order", [1, 3])
 def test_sampling_sos_matches_the_linear_closed_form(seed, order):
@@ -43,9 +32,9 @@ def test_sampling_sos_matches_the_linear_closed_form(seed, order):
     problem, A, B = random_linear_problem(rng, n=3 + seed)
     funnel = sampling_sos(problem, order=order, seed=seed)
     assert funnel.certified
-    np.testing.assert_allclose(funnel.rho, closed_form_rho(problem, A, B), rtol=1e-4)
+    np.testing.assert_allclose(funnel.rho, linear_closed_form_rho(problem, A, B), rtol=1e-4)
     # Rounded up, never below the exact level.
-    assert np.all(funnel.rho >= closed_form_rho(problem, A, B) * (1 - 1e-9))
+    assert np.all(funnel.rho >= linear_closed_form_rho(problem, A, B) * (1 - 1e-9))
 
 
 def test_hermite_and_monomial_bases_give_the_same_funnel():
