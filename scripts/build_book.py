@@ -31,6 +31,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import nbformat
 import papermill
 import yaml
 
@@ -97,7 +98,23 @@ def execute_chapter(name: str, quick: bool) -> ChapterRun:
         message = str(exc).strip().splitlines()
         return ChapterRun(name, "failed", time.perf_counter() - start,
                           message[-1] if message else type(exc).__name__)
+    fold_parameter_cells(target)
     return ChapterRun(name, "ok", time.perf_counter() - start)
+
+
+def fold_parameter_cells(path: Path) -> None:
+    """In an executed copy, fold the parameters cell and drop papermill's injected one.
+
+    Readers see the chapter's title first; the parameters stay one click away.
+    """
+    notebook = nbformat.read(path, as_version=4)
+    for cell in notebook.cells:
+        tags = cell.metadata.setdefault("tags", [])
+        if "parameters" in tags and "hide-cell" not in tags:
+            tags.append("hide-cell")
+        if "injected-parameters" in tags and "remove-cell" not in tags:
+            tags.append("remove-cell")
+    nbformat.write(notebook, path)
 
 
 def write_status_page(runs: list[ChapterRun], quick: bool) -> None:
