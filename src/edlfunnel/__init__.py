@@ -7,8 +7,12 @@ with Sampling-Based Invariant Funnels" (IEEE Aerospace 2021). The usual cycle is
 2. a reference :class:`Trajectory` and its :func:`tvlqr` gains;
 3. a :class:`FunnelProblem` with the initial and disturbance :class:`Ellipsoid` sets
    (or a ready one from :mod:`edlfunnel.scenarios`);
-4. a solver from :mod:`edlfunnel.funnel` (:func:`sampling_sos`, :func:`monte_carlo`,
-   :func:`linear_ellipsoid`), each returning a :class:`Funnel`.
+4. a solver from :mod:`edlfunnel.funnel` (:func:`sampling_sos`, :func:`multiplier_sos`,
+   :func:`monte_carlo`, :func:`linear_ellipsoid`), each returning a :class:`Funnel`;
+5. :func:`falsify` to search every step of a funnel for counterexamples.
+
+:func:`region_of_attraction` is the time-invariant special case, and
+:mod:`edlfunnel.bench` measures the solvers (``python -m edlfunnel.bench``).
 """
 
 from . import bench, funnel, models, plotting, scenarios, trajopt

@@ -25,6 +25,12 @@ matrix on a pool of points of V). The default sample count is ⌈1.5 · HF⌉; t
 compressed to an independent set before the solve (:class:`~edlfunnel.funnel.sdp.GramSDP`),
 and the basis is reduced to its restriction to V (coordinate-ring reduction).
 
+**Solving.** By default each knot's SDP goes to :class:`~edlfunnel.funnel.ipm.RankOneSDP`,
+an interior-point method that works on an independent subset of the sampled rows and
+exploits their rank-one structure and the block-diagonal Gram matrix that the slack's
+s → −s symmetry allows; ``solver="CLARABEL"`` (or any cvxpy solver) solves the generic
+formulation instead, the reference the fast one is checked against.
+
 **Checking and rounding.** After each solve the identity is evaluated on fresh samples
 never used in the solve. The residual e = β − ĝ − bᵀQ₊b (Q₊ the PSD part of Q) is a
 polynomial of degree ≤ 2t; its coefficients c on a set of monomials independent on V are

@@ -14,9 +14,12 @@ S^{n−1} ⊂ R^n it is C(n + m, m) − C(n + m − 2, m − 2).
 
 The quadrics z_1² + … − 1 of the factors have coprime leading monomials, so they form a
 Gröbner basis for a graded order, and the *standard monomials* (exponent of the first
-coordinate of every factor at most 1) are a basis of the restrictions. Every standard
-monomial is bounded by 1 in absolute value on V, which gives the rigorous residual
-bound used to round certified levels up (see :mod:`edlfunnel.funnel.sampling_sos`).
+coordinate of every factor at most 1) are a basis of the restrictions: their count is
+HF_V, a closed form to check the numerical rank against. The solvers pick a basis of
+independent monomials numerically instead (pivoted QR), which works on any variety
+whose coordinates are bounded by 1, such as the paper's union of ∂W and the Newton roots;
+every such monomial is bounded by 1 in absolute value on V, which gives the rigorous
+residual bound used to round certified levels up (see :mod:`edlfunnel.funnel.sampling_sos`).
 """
 
 from __future__ import annotations
