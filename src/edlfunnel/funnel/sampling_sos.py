@@ -434,7 +434,8 @@ def sampling_sos(
         rows[-1] = _initial_row("goal")
     diagnostics = pd.DataFrame(rows)
     if newton_rows:
-        newton = pd.DataFrame(newton_rows).groupby("knot").sum()
+        newton = pd.DataFrame(newton_rows).groupby("knot").agg(
+            dict(affine_in_w="max", newton_starts="sum", roots_inside="sum", newton_failed="sum"))
         step_knot = np.arange(N) - 1 if direction == "forward" else np.arange(N)
         diagnostics = pd.concat([diagnostics, newton.reindex(step_knot).reset_index(drop=True).fillna(0).astype(int)],
                                 axis=1)
@@ -470,11 +471,14 @@ def _largest_level(bound, rho_next, rtol, max_expansions=40):
     Returns the certified lower end of the final bracket and its outcome.
     """
     def feasible(r):
-        outcome, rounds = bound(r)
+        try:
+            outcome, rounds = bound(r)
+        except FloatingPointError:  # a level so large that the stage model overflows
+            return False, None, 0
         return outcome.ok and r * outcome.beta <= rho_next, outcome, rounds
 
-    guess_outcome, _ = bound(rho_next)
-    rho_try = rho_next / guess_outcome.beta if np.isfinite(guess_outcome.beta) and guess_outcome.beta > 0 else rho_next
+    ok, guess, _ = feasible(rho_next)
+    rho_try = rho_next / guess.beta if guess is not None and np.isfinite(guess.beta) and guess.beta > 0 else rho_next
     ok, outcome, rounds = feasible(rho_try)
     lo = hi = None
     if ok:
