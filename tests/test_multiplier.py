@@ -9,7 +9,8 @@ from edlfunnel.funnel.multiplier_sos import _MultiplierProgram, _stage_coefficie
 from edlfunnel.funnel.stage import build_stages
 from edlfunnel.polynomials import evaluate_basis
 from edlfunnel.scenarios import dubins
-from test_funnel import closed_form_rho, random_linear_problem
+from edlfunnel._book_foundations import linear_closed_form_rho as closed_form_rho
+from test_funnel import random_linear_problem
 
 
 def disturbed_dubins(kind="speed", n_knots=11, horizon=3.0, radius=0.02):
