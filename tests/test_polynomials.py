@@ -71,3 +71,11 @@ def test_bad_inputs_are_named():
         evaluate_basis(np.zeros((1, 1)), np.zeros((1, 1), int), "legendre")
     with pytest.raises(ValueError, match="tensors\\[1\\]"):
         PolynomialMap((np.zeros(2), np.zeros((3, 2))))
+
+
+def test_hessian_matches_finite_differences_of_the_jacobian(rng):
+    poly = random_map(rng)
+    y = rng.standard_normal((4, 3))
+    h = 1e-6
+    fd = np.stack([(poly.jacobian(y + h * e) - poly.jacobian(y - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
+    np.testing.assert_allclose(poly.hessian(y), fd, rtol=1e-6, atol=1e-6)

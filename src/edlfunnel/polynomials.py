@@ -174,16 +174,28 @@ class PolynomialMap:
 
     def __call__(self, points):
         """Evaluate at points of shape (M, q); returns shape (M, n_out)."""
+        return self._derivative(points, 0)
+
+    def _derivative(self, points, order):
+        """The ``order``-th derivative at many points, shape (M, n_out) + (q,) * order.
+
+        By symmetry of the tensors, the derivative of D_j[y, ..., y] / j! is
+        D_j[·, ..., ·, y, ..., y] / (j − order)!, with j − order copies of y.
+        """
         points = np.atleast_2d(np.asarray(points, dtype=float))
         if self.degree >= 1 and points.shape[1] != self.n_vars:
             raise ValueError(f"points must have {self.n_vars} columns, got {points.shape[1]}")
-        total = np.broadcast_to(self.tensors[0], (points.shape[0], self.n_out)).copy()
-        for j in range(1, self.degree + 1):
-            # Contract one index at a time: (M, n_out, q, ..., q) shrinks by one axis per step.
-            partial = np.einsum("...i,mi->m...", self.tensors[j], points)
-            for _ in range(j - 1):
-                partial = np.einsum("m...i,mi->m...", partial, points)
-            total += partial / math.factorial(j)
+        count = points.shape[0]
+        total = np.zeros((count, self.n_out) + (self.n_vars,) * order)
+        for j in range(order, self.degree + 1):
+            if j == order:
+                partial = np.broadcast_to(self.tensors[j], (count,) + self.tensors[j].shape)
+            else:
+                # Contract one index at a time: (M, n_out, q, ..., q) shrinks by one axis per step.
+                partial = np.einsum("...i,mi->m...", self.tensors[j], points)
+                for _ in range(j - order - 1):
+                    partial = np.einsum("m...i,mi->m...", partial, points)
+            total += partial / math.factorial(j - order)
         return total
 
     def substitute(self, transform):
@@ -215,30 +227,11 @@ class PolynomialMap:
 
     def jacobian(self, points):
         """Derivative of p at many points, shape (M, n_out, q)."""
-        points = np.atleast_2d(np.asarray(points, dtype=float))
-        jac = np.zeros((points.shape[0], self.n_out, self.n_vars))
-        for j in range(1, self.degree + 1):
-            # d/dy of D_j[y,...,y]/j! is D_j[., y, ..., y]/(j-1)! by symmetry.
-            partial = np.broadcast_to(self.tensors[j], (points.shape[0],) + self.tensors[j].shape)
-            if j >= 2:
-                partial = np.einsum("...i,mi->m...", self.tensors[j], points)
-            for _ in range(j - 2):
-                partial = np.einsum("m...i,mi->m...", partial, points)
-            jac += partial / math.factorial(j - 1)
-        return jac
+        return self._derivative(points, 1)
 
     def hessian(self, points):
         """Second derivative of p at many points, shape (M, n_out, q, q)."""
-        points = np.atleast_2d(np.asarray(points, dtype=float))
-        hess = np.zeros((points.shape[0], self.n_out, self.n_vars, self.n_vars))
-        for j in range(2, self.degree + 1):
-            partial = np.broadcast_to(self.tensors[j], (points.shape[0],) + self.tensors[j].shape)
-            if j >= 3:
-                partial = np.einsum("...i,mi->m...", self.tensors[j], points)
-            for _ in range(j - 3):
-                partial = np.einsum("m...i,mi->m...", partial, points)
-            hess += partial / math.factorial(j - 2)
-        return hess
+        return self._derivative(points, 2)
 
     def to_monomials(self):
         """Monomial coefficients of the map.
