@@ -60,6 +60,7 @@ import scipy.sparse as sparse
 from ..polynomials import monomial_exponents, monomial_index, polynomial_product
 from .result import CertificateError, Funnel
 from .sampling_sos import FAILURE_MODES
+from .sdp import timed_solve
 from .stage import build_stages
 
 __all__ = ["multiplier_sos"]
@@ -162,13 +163,7 @@ class _MultiplierProgram:
             to β (NaN values when the solve failed).
         """
         self._rhs.value = -np.asarray(g_coefficients, dtype=float)
-        start = time.perf_counter()
-        try:
-            self._problem.solve(solver=self.solver, **self.solver_options)
-            status = self._problem.status
-        except cp.error.SolverError as err:
-            status = f"solver_error: {err}"
-        elapsed = time.perf_counter() - start
+        status, elapsed = timed_solve(self._problem, self.solver, self.solver_options)
         if self._beta.value is None or status not in ("optimal", "optimal_inaccurate"):
             return np.nan, np.inf, np.inf, status, elapsed
         beta = float(self._beta.value)

@@ -25,9 +25,20 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-__all__ = ["GramSDP", "GramSolution"]
+__all__ = ["GramSDP", "GramSolution", "timed_solve"]
 
 _ACCEPTED = ("optimal", "optimal_inaccurate")
+
+
+def timed_solve(problem, solver, solver_options):
+    """Solve a cvxpy problem; return its status (or the solver's error) and the wall time (s)."""
+    start = time.perf_counter()
+    try:
+        problem.solve(solver=solver, **solver_options)
+        status = problem.status
+    except cp.error.SolverError as err:
+        status = f"solver_error: {err}"
+    return status, time.perf_counter() - start
 
 
 @dataclass(frozen=True)
@@ -93,13 +104,7 @@ class GramSDP:
             ``status`` is the cvxpy status; β and Q are NaN-free only when it is accepted.
         """
         self._rhs.value = self.projector @ (self.sign * np.asarray(g_values, dtype=float))
-        start = time.perf_counter()
-        try:
-            self._problem.solve(solver=self.solver, **self.solver_options)
-            status = self._problem.status
-        except cp.error.SolverError as err:
-            status = f"solver_error: {err}"
-        elapsed = time.perf_counter() - start
+        status, elapsed = timed_solve(self._problem, self.solver, self.solver_options)
         if status not in _ACCEPTED or self._beta.value is None:
             return GramSolution(np.nan, np.full((self.gram_size,) * 2, np.nan), status, elapsed)
         gram = np.asarray(self._gram.value)
