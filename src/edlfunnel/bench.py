@@ -864,7 +864,7 @@ def _scaling_row(n, key, run, reference):
     return row
 
 
-def scaling_table(dims=range(2, 9), n_knots=6, time_limit=20.0, seed=0, order=3):
+def scaling_table(dims=range(2, 8), n_knots=6, time_limit=20.0, seed=0, order=3):
     """Per-knot cost of the three SOS variants on :func:`~edlfunnel.scenarios.chain` as n grows.
 
     Parameters
@@ -874,8 +874,10 @@ def scaling_table(dims=range(2, 9), n_knots=6, time_limit=20.0, seed=0, order=3)
     n_knots : int
         Knots of each chain problem.
     time_limit : float
-        A method whose median step took longer than this (s) is not run at larger n
-        (recorded in ``note``).
+        A method whose whole run (all steps of one problem) took longer than this (s) is
+        not run at larger n (recorded in ``note``). A total rather than a per-step limit:
+        the dense solver's time grows about 7x per dimension here, so one more dimension
+        after a slow median step can cost tens of minutes.
     seed : int
     order : int
         Taylor order of all three (sampling SOS with its default, discrete stage;
@@ -903,12 +905,12 @@ def scaling_table(dims=range(2, 9), n_knots=6, time_limit=20.0, seed=0, order=3)
         for key, (solve, kwargs, stage) in variants.items():
             if key in stopped:
                 rows.append(dict(n=n, method=LABELS[key], knots=n_knots,
-                                 note=f"not run (> {time_limit:g} s per step at n = {stopped[key]})"))
+                                 note=f"not run (> {time_limit:g} s per run at n = {stopped[key]})"))
                 continue
             run = timed_solve(solve, problem, **kwargs)
             row = _scaling_row(n, key, run, references[stage])
             row["note"] = f"{stage} stage"
-            if np.isfinite(row["solve_ms"]) and row["solve_ms"] > 1e3 * time_limit:
+            if run.wall_s > time_limit:
                 stopped[key] = n
             rows.append(row)
     return _frame(rows, SCALING_COLUMNS)
@@ -1091,7 +1093,7 @@ def _run_sections(sections, quick, seed, out):
         table, _ = monte_carlo_table("entry", n_samples=20_000 if quick else 1_000_000, seed=seed)
         done("monte_carlo", table, "Monte Carlo in-process against a LocalCluster")
     if "scaling" in sections:
-        table = scaling_table(dims=range(2, 6) if quick else range(2, 9), n_knots=4 if quick else 6, seed=seed)
+        table = scaling_table(dims=range(2, 6) if quick else range(2, 8), n_knots=4 if quick else 6, seed=seed)
         done("scaling", table, "scaling with the state dimension (chain)")
     if "targets" in sections:
         done("targets", targets_table(tables), "targets")
