@@ -47,7 +47,7 @@ from .result import GramBasis
 from .sdp import GramSDP
 from .varieties import independent_columns
 
-__all__ = ["SampleSet", "SampledVariety", "StepCertifier", "StepOutcome", "ResidualFit", "residual_bound", "fit_monomials",
+__all__ = ["SampleSet", "fresh_sample_check", "SampledVariety", "StepCertifier", "StepOutcome", "ResidualFit", "residual_bound", "fit_monomials",
            "spanning_sample", "SpanningError", "gram_form", "psd_part", "CHECK_POINTS_FACTOR"]
 
 #: Fresh points of the check, per monomial independent on V: twice as many points as
@@ -162,6 +162,37 @@ def psd_part(gram):
 def gram_form(basis_blocks, gram_blocks):
     """Σ_b b_bᵀ Q_b b_b at points, from basis blocks (M, G_b) and Gram blocks (G_b, G_b); shape (M,)."""
     return sum(np.sum((values @ gram) * values, axis=1) for values, gram in zip(basis_blocks, gram_blocks))
+
+
+def fresh_sample_check(sample_set, check_blocks, target, gram, tol, beta=1.0):
+    """Check a sampled SOS identity target(y) = Σ_b b(y)ᵀ G_b b(y) on the sample set's fresh samples.
+
+    Parameters
+    ----------
+    sample_set : SampleSet
+    check_blocks : tuple of ndarray
+        The Gram basis evaluated at ``sample_set.check_samples``.
+    target : ndarray, shape (M,)
+        The left-hand side at the check samples.
+    gram : tuple of ndarray
+        PSD Gram blocks (:func:`psd_part` of the solver's).
+    tol : float
+        Largest residual accepted, relative to max(1, |β|).
+    beta : float
+        The certified level, for the relative tolerance (1 for a level-1 identity).
+
+    Returns
+    -------
+    ok : bool
+    residual_max : float
+        Largest |residual| on the check samples.
+    bound : float
+        Rigorous bound of |residual| on the variety (:meth:`ResidualFit.bound`).
+    """
+    residual = target - gram_form(check_blocks, gram)
+    residual_max = float(np.max(np.abs(residual)))
+    bound, _ = sample_set.check_fit.bound(residual)
+    return residual_max <= tol * max(1.0, abs(beta)), residual_max, bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -362,9 +393,8 @@ class StepCertifier:
             return StepOutcome(np.nan, np.nan, np.inf, np.inf, (), solution.status, solution.solve_time, False,
                                **sizes)
         gram = tuple(psd_part(g) for g in solution.gram)
-        residual = solution.beta - evaluate(sample_set.check_samples) - gram_form(self._check_blocks, gram)
-        residual_max = float(np.max(np.abs(residual)))
-        bound, _ = sample_set.check_fit.bound(residual)
-        ok = residual_max <= tol * max(1.0, abs(solution.beta))
+        ok, residual_max, bound = fresh_sample_check(sample_set, self._check_blocks,
+                                                     solution.beta - evaluate(sample_set.check_samples), gram, tol,
+                                                     solution.beta)
         return StepOutcome(solution.beta + bound, solution.beta, residual_max, bound, gram, solution.status,
                            solution.solve_time, ok, **sizes)

@@ -58,7 +58,7 @@ import numpy as np
 from .._checks import random_start
 from ..ellipsoids import Ellipsoid
 from ..progress import progress_bar
-from .certificate import SampleSet, gram_form, psd_part
+from .certificate import SampleSet, fresh_sample_check, psd_part
 from .ipm import MaxDetSDP
 from .result import CertificateError, Funnel, StepCertificate, empty_record
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, step_taylor_models
@@ -269,11 +269,10 @@ def _certify_shape_step(problem, k, anchor, u, A, intervals, order, remainder, c
         if np.all(np.isfinite(solution.shape)):
             gram = tuple(psd_part(g) for g in solution.gram)
             zc, vc = variety.split(sample_set.check_samples)
-            residual = (1.0 - np.einsum("mij,ij->m", image_forms(u, zc, vc), solution.shape)
-                        - gram_form(sample_set.basis.evaluate(sample_set.check_samples), gram))
-            residual_max = float(np.max(np.abs(residual)))
-            bound, _ = sample_set.check_fit.bound(residual)
-            ok = residual_max <= options.tol
+            # A level-1 identity: the certifier's relative tolerance is absolute here.
+            ok, residual_max, bound = fresh_sample_check(
+                sample_set, sample_set.basis.evaluate(sample_set.check_samples),
+                1.0 - np.einsum("mij,ij->m", image_forms(u, zc, vc), solution.shape), gram, options.tol)
         if ok or rounds >= options.max_rounds:
             break
         rounds += 1
