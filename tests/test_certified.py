@@ -207,3 +207,59 @@ def test_verify_rechecks_stored_certificates_and_catches_a_perturbed_gram():
     broken = dataclasses.replace(funnel, certificates=tuple(tampered))
     verdict = ef.verify(broken)
     assert not verdict.passed and not verdict.frame["passed"].iloc[4] and verdict.frame["passed"].drop(4).all()
+
+
+def _linear_tracking_problem(A, B, K, n_knots=5, duration=1.0, level=0.02):
+    """ẋ = A x + B u about x* = 0, u* = 0 with a constant gain, and unit-metric slices at ``level``."""
+    n, m = B.shape
+    x, u = sp.symbols(f"x0:{n}"), sp.symbols(f"u0:{m}")
+    dynamics = sp.Matrix(A) * sp.Matrix(x) + sp.Matrix(B) * sp.Matrix(u)
+    system = ef.System.from_sympy(list(x), list(u), list(dynamics))
+    t = np.linspace(0.0, duration, n_knots)
+    reference = ef.Trajectory(t, np.zeros((n_knots, n)), np.zeros((n_knots, m)))
+    P = np.tile(np.eye(n), (n_knots, 1, 1))
+    problem = ef.FunnelProblem(system, reference, P, np.tile(K, (n_knots, 1, 1)), ef.Ellipsoid(np.eye(n) / level))
+    return problem, ef.linear_ellipsoid(problem)
+
+
+def _rk4_polynomial(M, substeps):
+    step = sum(np.linalg.matrix_power(M / substeps, j) / math.factorial(j) for j in range(5))
+    return np.linalg.matrix_power(step, substeps)
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_rk4_gap_of_a_scalar_loop_is_the_closed_form(substeps):
+    # One state: the gap is |R(hA) − e^{hA}| times the slice radius, in the next radius.
+    problem, funnel = _linear_tracking_problem(np.array([[0.5]]), np.array([[1.0]]), np.array([[2.0]]))
+    A_cl, h = -1.5, 0.25
+    error = abs(_rk4_polynomial(np.array([[A_cl * h]]), substeps)[0, 0] - math.exp(A_cl * h))
+    exact = error * np.sqrt(funnel.rho[:-1] / funnel.rho[1:])
+    gaps = ef.funnel.stage.rk4_gap(problem, funnel, n_points=10, substeps=substeps)
+    np.testing.assert_allclose(gaps, exact, rtol=1e-4)
+
+
+def test_rk4_gap_of_a_linear_loop_approaches_the_largest_singular_value():
+    # On a non-normal 2-state loop the gap is max over the slice of ‖C_{k+1}ᵀ (R − e^{hA}) x̄‖,
+    # the largest singular value of C_{k+1}ᵀ (R − e^{hA}) L_k: samples come close from below.
+    from scipy.linalg import expm
+
+    A, B, K = np.array([[0.0, 1.0], [-2.0, -0.3]]), np.array([[0.0], [1.0]]), np.array([[3.0, 1.0]])
+    problem, funnel = _linear_tracking_problem(A, B, K, n_knots=3, duration=0.8)
+    M = (A - B @ K) * 0.4
+    difference = _rk4_polynomial(M, 1) - expm(M)
+    exact = [np.linalg.norm(difference @ funnel.slice(k).whitening, 2) / math.sqrt(funnel.rho[k + 1]) / math.sqrt(2.0)
+             for k in range(2)]
+    gaps = ef.funnel.stage.rk4_gap(problem, funnel, n_points=400, seed=1)
+    assert np.all(gaps <= np.array(exact) * (1 + 1e-6))
+    assert np.all(gaps >= 0.99 * np.array(exact))
+    assert ef.funnel.stage.rk4_gap(problem, funnel, 1, n_points=400, seed=1) == gaps[1]
+
+
+def test_rk4_gap_refuses_bad_arguments():
+    problem, funnel = _linear_tracking_problem(np.array([[0.5]]), np.array([[1.0]]), np.array([[2.0]]))
+    with pytest.raises(ValueError, match="knots"):
+        ef.funnel.stage.rk4_gap(problem, funnel, knots=[4])
+    with pytest.raises(ValueError, match="n_points"):
+        ef.funnel.stage.rk4_gap(problem, funnel, n_points=1)
+    with pytest.raises(ValueError, match="substeps"):
+        ef.funnel.stage.rk4_gap(problem, funnel, substeps=0)

@@ -69,7 +69,7 @@ import math
 import numpy as np
 
 from ..polynomials import evaluate_basis, monomial_index
-from ..taylor_models import TaylorModel, model_space
+from ..taylor_models import TaylorModel, ball_groups, model_space
 
 __all__ = ["PaperStage", "DiscreteStage", "StepModel", "build_stages", "evaluate_step_models", "linear_step_maps",
            "step_taylor_models", "reference_defects", "reference_defect", "weighted_norm_bound", "rk4_gap", "stage_derivative",
@@ -286,13 +286,12 @@ def _bidegree_blocks(exponents, n):
 @functools.lru_cache(maxsize=32)
 def _bidegree_blocks_of(raw, shape, dtype, n):
     exponents = np.frombuffer(raw, dtype=dtype).reshape(shape)
-    lgamma = np.vectorize(math.lgamma)
-    z_degree, v_degree = exponents[:, :n].sum(axis=1), exponents[:, n:].sum(axis=1)
-    weights = np.exp(0.5 * (lgamma(exponents + 1.0).sum(axis=1) - lgamma(z_degree + 1.0) - lgamma(v_degree + 1.0)))
+    balls = (n, shape[1] - n) if shape[1] > n else (n,)
+    order, group_starts, _, weights = ball_groups(exponents, balls)
     blocks = {}
-    for column, key in enumerate(zip(z_degree.tolist(), v_degree.tolist())):
-        blocks.setdefault(key, []).append(column)
-    blocks = {key: np.array(columns) for key, columns in blocks.items()}
+    for columns in np.split(order, group_starts[1:]):
+        key = (int(exponents[columns[0], :n].sum()), int(exponents[columns[0], n:].sum()))
+        blocks[key] = np.sort(columns)
     for array in (weights, *blocks.values()):
         array.setflags(write=False)  # shared by every caller of the cache
     return blocks, weights
@@ -610,41 +609,89 @@ def build_stages(problem, stage, order, remainder=True, substeps=1):
     return [DiscreteStage(problem, k, int(order), remainder, substeps) for k in range(problem.n_knots - 1)]
 
 
-def rk4_gap(problem, funnel, k, n_points=200, seed=0, rtol=1e-10):
-    """How far one RK4 step is from the continuous flow on slice k: max ‖Δx‖ in the P_{k+1} norm over √(2ρ_{k+1}).
+def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, substeps=None):
+    """How far the certified RK4 closed loop is from the continuous flow, slice by slice.
 
-    Points of the slice F_k and of W are drawn (half on the boundaries) and each is
-    integrated over [t_k, t_{k+1}] with the tracking law by one RK4 step and by
-    :func:`scipy.integrate.solve_ivp` (DOP853, ``rtol``); the result is the largest gap
-    relative to the size of the next slice.
+    For each step k, points of the slice F_k and of W are drawn (half on the boundaries)
+    and integrated over [t_k, t_{k+1}] with the tracking law twice: by RK4 with the
+    funnel's ``substeps`` (the loop its certificate covers) and by
+    :func:`scipy.integrate.solve_ivp` (DOP853, ``rtol``, all points in one stacked
+    integration). The gap of step k is the largest difference in the P_{k+1} norm,
+    relative to the next slice's radius √(2ρ_{k+1}). It is measured on samples, not
+    bounded: a gap g lets the continuous flow leave slice k + 1 by about g of its radius
+    (2g of its level) where the certificate is tight.
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    funnel : Funnel
+        Of ``problem``; its levels give the slices.
+    knots : int or sequence of int, optional
+        Steps k → k + 1 to measure (default: every step).
+    n_points : int
+        Points per slice.
+    seed : int or numpy.random.Generator
+    rtol : float
+        Relative tolerance of the reference integration (absolute: ``rtol`` · 1e-3).
+    substeps : int, optional
+        RK4 steps per interval (default: the funnel's ``options.substeps``, else 1).
 
     Returns
     -------
-    float
+    float or ndarray
+        The gap of step ``knots`` when it is an int, else one per step, shape (K,).
+
+    Examples
+    --------
+    >>> import edlfunnel as ef
+    >>> problem = ef.scenarios.dubins()  # 61 knots, steps of 0.1 s
+    >>> funnel = ef.sampling_sos(problem)
+    >>> gaps = rk4_gap(problem, funnel, n_points=20)
+    >>> gaps.shape, bool(0 < gaps.max() < 1e-4)
+    ((60,), True)
     """
     from scipy.integrate import solve_ivp
 
     from .._checks import as_generator
-    from ..trajectory import closed_loop_step
+    from ..trajectory import check_substeps, closed_loop_step
 
     system, ref = problem.system, problem.reference
+    n, p = system.n, system.p
+    if int(n_points) != n_points or n_points < 2:
+        raise ValueError(f"n_points must be an integer >= 2, got {n_points}")
+    n_points = int(n_points)
+    if substeps is None:
+        substeps = getattr(getattr(funnel, "options", None), "substeps", 1)
+    substeps = check_substeps(substeps)
+    single = np.ndim(knots) == 0 and knots is not None
+    steps = np.arange(problem.n_knots - 1) if knots is None else np.atleast_1d(np.asarray(knots, dtype=int))
+    if steps.size and (steps.min() < 0 or steps.max() > problem.n_knots - 2):
+        raise ValueError(f"knots must lie in 0 … {problem.n_knots - 2}, got {knots}")
     rng = as_generator(seed)
-    x0 = funnel.slice(k).sample_interior(n_points, rng)
-    x0[: n_points // 2] = funnel.slice(k).sample_boundary(n_points // 2, rng)
-    w = problem.disturbance_set.sample_interior(n_points, rng) if system.p else None
-    stepped = closed_loop_step(system, ref, problem.K, k, x0, w)
-    gain, u_ref = problem.K[k], ref.u[k]
+    # Every slice's points are drawn, in order, so that a step's gap is the same whichever
+    # steps are asked for.
+    draws = []
+    for k in range(problem.n_knots - 1):
+        slice_k = funnel.slice(k)
+        x0 = slice_k.sample_interior(n_points, rng)
+        x0[: n_points // 2] = slice_k.sample_boundary(n_points // 2, rng)
+        draws.append((x0, problem.disturbance_set.sample_interior(n_points, rng) if p else None))
+    gaps = np.empty(steps.size)
+    for index, k in enumerate(steps):
+        x0, w = draws[k]
+        stepped = closed_loop_step(system, ref, problem.K, k, x0, w, substeps=substeps)
+        gain, u_ref = problem.K[k], ref.u[k]
 
-    def rhs(_, state, disturbance):
-        x, x_ref = state[: system.n], state[system.n :]
-        u = u_ref - gain @ (x - x_ref)
-        return np.concatenate([system.f(x, u, disturbance), system.f(x_ref, u_ref)])
+        def rhs(_, state):
+            x, x_ref = state[: n * n_points].reshape(n_points, n), state[n * n_points :]
+            u = u_ref - (x - x_ref) @ gain.T
+            return np.concatenate([system.f(x, u, w).ravel(), system.f(x_ref, u_ref)])
 
-    gaps = []
-    chol = np.linalg.cholesky(problem.P[k + 1])
-    for i in range(n_points):
-        disturbance = None if w is None else w[i]
-        run = solve_ivp(rhs, (ref.t[k], ref.t[k + 1]), np.concatenate([x0[i], ref.x[k]]), method="DOP853",
-                        rtol=rtol, atol=rtol * 1e-3, args=(disturbance,))
-        gaps.append(np.linalg.norm(chol.T @ (stepped[i] - run.y[: system.n, -1])))
-    return float(max(gaps) / math.sqrt(2.0 * funnel.rho[k + 1]))
+        run = solve_ivp(rhs, (ref.t[k], ref.t[k + 1]), np.concatenate([x0.ravel(), ref.x[k]]), method="DOP853",
+                        rtol=rtol, atol=rtol * 1e-3)
+        if not run.success:
+            raise RuntimeError(f"rk4_gap: the reference integration of step {k} failed: {run.message}")
+        flow = run.y[: n * n_points, -1].reshape(n_points, n)
+        chol = np.linalg.cholesky(problem.P[k + 1])
+        gaps[index] = np.linalg.norm((stepped - flow) @ chol, axis=1).max() / math.sqrt(2.0 * funnel.rho[k + 1])
+    return float(gaps[0]) if single else gaps
