@@ -210,7 +210,7 @@ def test_verify_rechecks_stored_certificates_and_catches_a_perturbed_gram():
 
 
 def _linear_tracking_problem(A, B, K, n_knots=5, duration=1.0, level=0.02):
-    """ẋ = A x + B u about x* = 0, u* = 0 with a constant gain, and unit-metric slices at ``level``."""
+    """ẋ = A x + B u about x* = 0, u* = 0 with a constant gain, and unit-metric slices."""
     n, m = B.shape
     x, u = sp.symbols(f"x0:{n}"), sp.symbols(f"u0:{m}")
     dynamics = sp.Matrix(A) * sp.Matrix(x) + sp.Matrix(B) * sp.Matrix(u)
@@ -239,15 +239,19 @@ def test_rk4_gap_of_a_scalar_loop_is_the_closed_form(substeps):
 
 
 def test_rk4_gap_of_a_linear_loop_approaches_the_largest_singular_value():
-    # On a non-normal 2-state loop the gap is max over the slice of ‖C_{k+1}ᵀ (R − e^{hA}) x̄‖,
-    # the largest singular value of C_{k+1}ᵀ (R − e^{hA}) L_k: samples come close from below.
+    # On a non-normal 2-state loop, in the funnel's own metric P (here not the problem's, as
+    # for shape-optimised funnels), the gap is the largest ‖C_{k+1}ᵀ (R − e^{hA}) x̄‖ / √(2ρ_{k+1})
+    # over the slice: the largest singular value of C_{k+1}ᵀ (R − e^{hA}) L_k over √(2ρ_{k+1}),
+    # which boundary samples approach from below.
     from scipy.linalg import expm
 
     A, B, K = np.array([[0.0, 1.0], [-2.0, -0.3]]), np.array([[0.0], [1.0]]), np.array([[3.0, 1.0]])
+    metric = np.array([[4.0, 0.5], [0.5, 1.0]])
     problem, funnel = _linear_tracking_problem(A, B, K, n_knots=3, duration=0.8)
+    funnel = dataclasses.replace(funnel, P=np.tile(metric, (3, 1, 1)))
     M = (A - B @ K) * 0.4
-    difference = _rk4_polynomial(M, 1) - expm(M)
-    exact = [np.linalg.norm(difference @ funnel.slice(k).whitening, 2) / math.sqrt(funnel.rho[k + 1]) / math.sqrt(2.0)
+    difference = np.linalg.cholesky(metric).T @ (_rk4_polynomial(M, 1) - expm(M))
+    exact = [np.linalg.norm(difference @ funnel.slice(k).whitening, 2) / math.sqrt(2.0 * funnel.rho[k + 1])
              for k in range(2)]
     gaps = ef.funnel.stage.rk4_gap(problem, funnel, n_points=400, seed=1)
     assert np.all(gaps <= np.array(exact) * (1 + 1e-6))

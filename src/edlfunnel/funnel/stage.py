@@ -616,10 +616,11 @@ def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, subst
     and integrated over [t_k, t_{k+1}] with the tracking law twice: by RK4 with the
     funnel's ``substeps`` (the loop its certificate covers) and by
     :func:`scipy.integrate.solve_ivp` (DOP853, ``rtol``, all points in one stacked
-    integration). The gap of step k is the largest difference in the P_{k+1} norm,
-    relative to the next slice's radius √(2ρ_{k+1}). It is measured on samples, not
-    bounded: a gap g lets the continuous flow leave slice k + 1 by about g of its radius
-    (2g of its level) where the certificate is tight.
+    integration). The gap of step k is the largest difference Δx in the next slice's
+    metric, √(½ Δxᵀ M Δx) for F_{k+1} = {½ x̄ᵀ M x̄ ≤ 1} (with fixed shapes, M = P_{k+1}/ρ_{k+1}:
+    the P_{k+1} norm relative to the radius √(2ρ_{k+1})). It is measured on samples, not
+    bounded: a gap g can let the continuous flow leave slice k + 1 by up to about g of its
+    radius (2g of its level) where the certificate is tight.
 
     Parameters
     ----------
@@ -692,6 +693,7 @@ def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, subst
         if not run.success:
             raise RuntimeError(f"rk4_gap: the reference integration of step {k} failed: {run.message}")
         flow = run.y[: n * n_points, -1].reshape(n_points, n)
-        chol = np.linalg.cholesky(problem.P[k + 1])
-        gaps[index] = np.linalg.norm((stepped - flow) @ chol, axis=1).max() / math.sqrt(2.0 * funnel.rho[k + 1])
+        # In the next slice's own metric (its shape may not be P_{k+1}): √(½ ΔxᵀMΔx).
+        chol = np.linalg.cholesky(funnel.slice(k + 1).matrix)
+        gaps[index] = np.linalg.norm((stepped - flow) @ chol, axis=1).max() / math.sqrt(2.0)
     return float(gaps[0]) if single else gaps
