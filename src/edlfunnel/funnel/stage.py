@@ -694,6 +694,6 @@ def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, subst
             raise RuntimeError(f"rk4_gap: the reference integration of step {k} failed: {run.message}")
         flow = run.y[: n * n_points, -1].reshape(n_points, n)
         # In the next slice's own metric (its shape may not be P_{k+1}): √(½ ΔxᵀMΔx).
-        chol = np.linalg.cholesky(funnel.slice(k + 1).matrix)
-        gaps[index] = np.linalg.norm((stepped - flow) @ chol, axis=1).max() / math.sqrt(2.0)
+        next_slice = funnel.slice(k + 1)
+        gaps[index] = math.sqrt(next_slice.value(next_slice.center + stepped - flow).max())
     return float(gaps[0]) if single else gaps
