@@ -8,7 +8,8 @@ import sympy as sp
 
 import edlfunnel as ef
 from edlfunnel import CertificateError, Ellipsoid, FunnelProblem, Trajectory, linear_ellipsoid, monte_carlo, sampling_sos
-from edlfunnel.funnel import DIAGNOSTIC_COLUMNS, SphereProduct, linear_stage_levels, sphere_hilbert_function
+from edlfunnel.funnel import DIAGNOSTIC_COLUMNS, linear_stage_levels
+from edlfunnel.sampled import SphereProduct, sphere_hilbert_function
 from edlfunnel.scenarios import dubins
 
 

@@ -9,7 +9,7 @@ import sympy as sp
 import edlfunnel as ef
 from edlfunnel.funnel.disturbances import newton_critical_points, paper_disturbance_samples
 from edlfunnel.funnel.stage import DiscreteStage, PaperStage
-from edlfunnel.funnel.varieties import FunnelVariety
+from edlfunnel.sampled.varieties import FunnelVariety
 from edlfunnel.trajectory import closed_loop_step
 
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from edlfunnel.funnel.certificate import SampleSet, gram_form
-from edlfunnel.funnel.ipm import RankOneSDP
-from edlfunnel.funnel.sdp import GramSDP, independent_rows
-from edlfunnel.funnel.varieties import SphereProduct
+from edlfunnel.sampled.certificate import SampleSet, gram_form
+from edlfunnel.sampled.ipm import RankOneSDP
+from edlfunnel.sampled.sdp import GramSDP, independent_rows
+from edlfunnel.sampled.varieties import SphereProduct
 from edlfunnel.polynomials import evaluate_basis, monomial_exponents
 
 

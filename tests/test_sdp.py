@@ -1,9 +1,9 @@
-"""The generic sampled Gram SDP (edlfunnel.funnel.sdp) on one-dimensional known answers."""
+"""The generic sampled Gram SDP (edlfunnel.sampled.sdp) on one-dimensional known answers."""
 
 import numpy as np
 import pytest
 
-from edlfunnel.funnel.sdp import GramSDP
+from edlfunnel.sampled.sdp import GramSDP
 from edlfunnel.polynomials import evaluate_basis
 
 

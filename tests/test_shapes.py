@@ -13,9 +13,9 @@ import pytest
 
 import edlfunnel as ef
 from edlfunnel.funnel import CertificateError, contact, radius_ratio
-from edlfunnel.funnel.certificate import SampleSet, gram_form
-from edlfunnel.funnel.ipm import MaxDetSDP
-from edlfunnel.funnel.varieties import SphereProduct
+from edlfunnel.sampled.certificate import SampleSet, gram_form
+from edlfunnel.sampled.ipm import MaxDetSDP
+from edlfunnel.sampled.varieties import SphereProduct
 from edlfunnel.trajectory import closed_loop_step
 
 

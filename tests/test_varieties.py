@@ -5,7 +5,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from edlfunnel.funnel import SphereProduct, sphere_hilbert_function
+from edlfunnel.sampled import SphereProduct, sphere_hilbert_function
 
 
 def test_hilbert_function_matches_the_closed_form_and_the_standard_monomials():

@@ -20,7 +20,7 @@ sos-sdp), :func:`region_of_attraction` is the time-invariant special case of a f
 by ``import edlfunnel``, nor is matplotlib until :mod:`edlfunnel.plotting` is used).
 """
 
-from . import funnel, models, roa, scenarios, sos, trajopt
+from . import funnel, models, roa, sampled, scenarios, sos, trajopt
 from .ellipsoids import Ellipsoid
 from .funnel import (
     CertificateError,

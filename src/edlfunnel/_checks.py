@@ -18,6 +18,7 @@ __all__ = [
     "as_positive_definite",
     "as_positive_definite_stack",
     "read_only",
+    "frozen_array",
     "PSD_RTOL",
 ]
 
@@ -233,3 +234,10 @@ def read_only(array):
         base = base.base
     array.setflags(write=False)
     return array
+
+
+def frozen_array(value, dtype=float):
+    """``value`` as a read-only array of ``dtype`` (None stays None); see :func:`read_only`."""
+    if value is None:
+        return None
+    return read_only(np.asarray(value, dtype=dtype))

@@ -918,7 +918,7 @@ def ipm_table(name="entry", n_knots=31, seed=0, repeats=3):
     """
     from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-    from .funnel.ipm import RankOneSDP, _outer, single_blas_thread
+    from .sampled.ipm import RankOneSDP, _outer, single_blas_thread
 
     captured = []
     original = RankOneSDP.solve

@@ -51,11 +51,11 @@ import sympy as sp
 
 from ._checks import as_finite_array, as_generator, as_positive_definite
 from .ellipsoids import Ellipsoid, sample_unit_sphere
-from .funnel.certificate import gram_form
+from .sampled.certificate import gram_form
 from .funnel.options import check_sdp_solver
 from .funnel.result import CertificateError
-from .funnel.sdp import GramSDP, timed_solve
-from .funnel.varieties import independent_columns
+from .sampled.sdp import GramSDP, timed_solve
+from .sampled.varieties import independent_columns
 from .polynomials import evaluate_basis, monomial_exponents, monomial_index, polynomial_product
 from .systems import System
 

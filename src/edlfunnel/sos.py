@@ -12,7 +12,7 @@ p = Σ λ_i q_i² can be inspected and checked at any points.
 
 This is the global, coefficient-matching form, for teaching and for small known-answer
 checks. The funnel solvers of :mod:`edlfunnel.funnel` certify polynomials on varieties by
-sampling instead (:class:`~edlfunnel.funnel.SampleSet`).
+sampling instead (:class:`~edlfunnel.sampled.SampleSet`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .funnel.sdp import timed_solve
+from .sampled.sdp import timed_solve
 from .polynomials import monomial_exponents
 
 __all__ = ["GramCertificate", "sos_gram", "EIGENVALUE_RTOL"]

@@ -23,7 +23,6 @@ with :func:`contact` and :func:`radius_ratio` (how tight it is against Monte Car
 every slice).
 """
 
-from .certificate import SampleSet, StepCertifier
 from .falsifier import Falsification, falsify, finite_difference_gradient
 from .linear import linear_ellipsoid, linear_stage_levels, linear_stage_ratios
 from .methods import METHODS, compute_funnel
@@ -33,11 +32,9 @@ from .outputs import OutputBounds, certified_output_bounds
 from .options import LinearEllipsoidOptions, MonteCarloOptions, MultiplierSOSOptions, SamplingSOSOptions
 from .problem import FunnelProblem
 from .claims import DISTURBANCE_MODELS, SLICE_MEANINGS
-from .result import (DIAGNOSTIC_COLUMNS, GUARANTEES, CertificateError, Funnel, GramBasis, MultiplierCertificate,
+from .result import (DIAGNOSTIC_COLUMNS, GUARANTEES, CertificateError, Funnel, MultiplierCertificate,
                      StepCertificate)
 from .sampling_sos import goal_level, sampling_sos
-from .sdp import GramSDP
-from .varieties import FunnelVariety, SphereProduct, independent_columns, sphere_hilbert_function
 from .tightness import contact, levels_in, minimum_volume_ellipsoid, radius_ratio
 from .verify import VERIFY_COLUMNS, Verification, verify
 
@@ -46,7 +43,6 @@ __all__ = [
     "Funnel",
     "StepCertificate",
     "MultiplierCertificate",
-    "GramBasis",
     "CertificateError",
     "GUARANTEES",
     "DIAGNOSTIC_COLUMNS",
@@ -79,11 +75,4 @@ __all__ = [
     "falsify",
     "Falsification",
     "finite_difference_gradient",
-    "SampleSet",
-    "StepCertifier",
-    "GramSDP",
-    "SphereProduct",
-    "FunnelVariety",
-    "sphere_hilbert_function",
-    "independent_columns",
 ]

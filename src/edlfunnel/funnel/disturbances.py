@@ -7,7 +7,7 @@ both sets: ∂W by rescaling (eq. sampling_w_1) and O(x̄) by Newton's method
 (eq. sampling_w_2). When ĝ is affine in w, O(x̄) is empty for almost every x̄ and only ∂W
 matters; Newton then reports failures, which is the right answer.
 
-The lifted alternative (:class:`~edlfunnel.funnel.varieties.SphereProduct` with a factor
+The lifted alternative (:class:`~edlfunnel.sampled.varieties.SphereProduct` with a factor
 S^p in (v, s)) needs no root finding; it lives in :mod:`edlfunnel.funnel.sampling_sos`.
 """
 

@@ -40,7 +40,7 @@ import pandas as pd
 from .._checks import random_start
 from ..trajectory import CONTROLLERS, closed_loop_step
 from .stage import DiscreteStage, PaperStage
-from .varieties import FunnelVariety
+from ..sampled.varieties import FunnelVariety
 
 __all__ = ["falsify", "Falsification", "CONDITIONS", "finite_difference_gradient"]
 

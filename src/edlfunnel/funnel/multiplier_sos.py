@@ -60,7 +60,7 @@ from ..polynomials import monomial_exponents, monomial_index, polynomial_product
 from .claims import describe_claim, expected_claim, seal
 from .options import MultiplierSOSOptions, with_overrides
 from .result import CertificateError, Funnel, MultiplierCertificate, empty_record
-from .sdp import timed_solve
+from ..sampled.sdp import timed_solve
 from .stage import build_stages
 
 __all__ = ["multiplier_sos"]

@@ -381,7 +381,7 @@ class SamplingSOSOptions:
         SamplingSOSOptions
             A copy with ``order`` (and, for optimised shapes, ``wrap_steps``) set.
         """
-        from .varieties import FunnelVariety
+        from ..sampled.varieties import FunnelVariety
 
         options, steps = self, problem.n_knots - 1
         if self.shapes == "optimized":

@@ -34,8 +34,8 @@ from ..polynomials import evaluate_basis
 from ..progress import progress_bar
 from ..systems import check_expressions
 from ..taylor_models import TaylorModel, compile_expressions, model_space
-from .certificate import SampleSet, StepCertifier
-from .varieties import FunnelVariety
+from ..sampled.certificate import SampleSet, StepCertifier
+from ..sampled.varieties import FunnelVariety
 from .workers import ModelWorker, default_workers
 
 __all__ = ["OutputBounds", "certified_output_bounds", "OUTPUT_COLUMNS"]

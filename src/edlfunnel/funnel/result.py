@@ -42,12 +42,13 @@ from typing import Any, Optional
 import numpy as np
 import pandas as pd
 
+from .._checks import frozen_array
 from ..ellipsoids import Ellipsoid
 from ..trajectory import Trajectory
 from .claims import (DISTURBANCE_MODELS, SLICE_MEANINGS, check_disturbance_model, claim_problems,
                      containment_problem, expected_claim)
 
-__all__ = ["Funnel", "StepCertificate", "MultiplierCertificate", "GramBasis", "CertificateError", "GUARANTEES",
+__all__ = ["Funnel", "StepCertificate", "MultiplierCertificate", "CertificateError", "GUARANTEES",
            "DIAGNOSTIC_COLUMNS", "SLICE_MEANINGS", "DISTURBANCE_MODELS", "model_failure"]
 
 #: What a funnel's levels promise, strongest first.
@@ -208,72 +209,13 @@ def _package_version():
         return "unknown"
 
 
-def _frozen(array, name, dtype=float):
-    if array is None:
-        return None
-    value = np.array(array, dtype=dtype)
-    value.setflags(write=False)
-    return value
-
-
-@dataclass(frozen=True, eq=False)
-class GramBasis:
-    """The Gram basis of a sampled SOS certificate, block by block.
-
-    Attributes
-    ----------
-    family : {"hermite", "monomial"}
-        Products of probabilists' Hermite polynomials or monomials.
-    exponents : ndarray of int, shape (G, n_coords)
-        Exponents of the full basis of degree ≤ t in the variety's coordinates.
-    blocks : tuple of (ndarray of int, ndarray)
-        For every diagonal block of the Gram matrix: the rows of ``exponents`` it draws
-        from, and a matrix (G_b, G_b') whose columns combine them into a basis of their
-        restrictions to the variety, orthonormal on a pool of its points
-        (coordinate-ring reduction: directions that vanish on the variety, such as
-        zᵀz − 1, are dropped).
-    """
-
-    family: str
-    exponents: np.ndarray
-    blocks: tuple
-
-    def __post_init__(self):
-        object.__setattr__(self, "exponents", _frozen(self.exponents, "exponents", int))
-        object.__setattr__(self, "blocks", tuple((_frozen(rows, "rows", int), _frozen(reduction, "reduction"))
-                                                 for rows, reduction in self.blocks))
-
-    @property
-    def sizes(self):
-        """Side of every Gram block."""
-        return tuple(int(reduction.shape[1]) for _, reduction in self.blocks)
-
-    def evaluate(self, points):
-        """The basis blocks at points (M, n_coords): a list of arrays (M, G_b').
-
-        Parameters
-        ----------
-        points : ndarray, shape (M, n_coords)
-            Points in the variety's (dimensionless) coordinates.
-
-        Returns
-        -------
-        list of ndarray, each shape (M, G_b')
-            One array per Gram block, in the order of ``blocks``.
-        """
-        from ..polynomials import evaluate_basis
-
-        values = evaluate_basis(points, self.exponents, self.family)
-        return [values[:, rows] @ reduction for rows, reduction in self.blocks]
-
-
 @dataclass(frozen=True, eq=False)
 class StepCertificate:
     """The certificate of one funnel step k → k+1, as stored in a :class:`Funnel`.
 
     The identity β − ĝ_k(y) = b(y)ᵀ Q b(y), Q = diag(Q_b) ⪰ 0, was imposed on samples of
     the variety (whitened coordinates y = (z, [s_z], v, s) of a product of unit spheres,
-    :mod:`edlfunnel.funnel.varieties`) and checked on fresh ones.
+    :mod:`edlfunnel.sampled.varieties`) and checked on fresh ones.
 
     Attributes
     ----------
@@ -352,10 +294,10 @@ class StepCertificate:
     computed_for: Any = field(default_factory=dict)
 
     def __post_init__(self):
-        object.__setattr__(self, "shape", _frozen(self.shape, "shape"))
-        object.__setattr__(self, "gram", tuple(_frozen(g, "gram") for g in self.gram))
+        object.__setattr__(self, "shape", frozen_array(self.shape))
+        object.__setattr__(self, "gram", tuple(frozen_array(g) for g in self.gram))
         object.__setattr__(self, "variety", tuple(int(d) for d in self.variety))
-        object.__setattr__(self, "residual_monomials", _frozen(self.residual_monomials, "residual_monomials", int))
+        object.__setattr__(self, "residual_monomials", frozen_array(self.residual_monomials, int))
         object.__setattr__(self, "computed_for", types.MappingProxyType(dict(self.computed_for)))
 
 
@@ -415,7 +357,7 @@ class MultiplierCertificate:
 
     def __post_init__(self):
         for name in ("gram", "multiplier", "sos_multiplier"):
-            object.__setattr__(self, name, _frozen(getattr(self, name), name))
+            object.__setattr__(self, name, frozen_array(getattr(self, name)))
         object.__setattr__(self, "computed_for", types.MappingProxyType(dict(self.computed_for)))
 
 
@@ -496,7 +438,7 @@ class Funnel:
     version: str = field(default_factory=_package_version)
 
     def __post_init__(self):
-        t = _frozen(self.t, "t")
+        t = frozen_array(self.t)
         rho = np.array(self.rho, dtype=float)
         if rho.shape != (t.size,):
             raise ValueError(f"rho must have shape ({t.size},), got {rho.shape}")
@@ -514,7 +456,7 @@ class Funnel:
         rho.setflags(write=False)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "rho", rho)
-        P = _frozen(self.P, "P")
+        P = frozen_array(self.P)
         if not isinstance(self.reference, Trajectory):
             raise TypeError(f"reference must be an edlfunnel Trajectory, got {type(self.reference).__name__}")
         n = self.reference.n
@@ -522,7 +464,7 @@ class Funnel:
             raise ValueError(f"P must be finite with shape ({t.size}, {n}, {n}), got "
                              f"{None if P is None else P.shape}")
         object.__setattr__(self, "P", P)
-        object.__setattr__(self, "trajectories", _frozen(self.trajectories, "trajectories"))
+        object.__setattr__(self, "trajectories", frozen_array(self.trajectories))
         records = tuple(types.MappingProxyType(dict(r)) for r in self.records)
         if records and len(records) != t.size:
             raise ValueError(f"records must have one entry per knot ({t.size}), got {len(records)}")

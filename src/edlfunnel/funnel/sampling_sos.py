@@ -8,7 +8,7 @@ quotient-ring identity
 .. math:: \\beta_k - \\hat g_k(z, v) = b(y)^T Q_k\\, b(y), \\qquad Q_k \\succeq 0,
 
 imposed on samples of a variety (eq. stage_constraint_final), see
-:mod:`edlfunnel.funnel.certificate`. The paper's multiplier (x̄ᵀx̄)^d becomes (zᵀz)^d ≡ 1
+:mod:`edlfunnel.sampled.certificate`. The paper's multiplier (x̄ᵀx̄)^d becomes (zᵀz)^d ≡ 1
 on the whitened samples; ``d`` therefore only raises the basis degree.
 
 **Varieties.** :class:`~.varieties.FunnelVariety`: the slice boundary S^{n−1}, or the whole
@@ -34,7 +34,7 @@ of the evaluation matrix on a pool of points); the default count is ⌈1.5 · HF
 rows are reduced to an independent subset before the solve.
 
 **Solving, checking, rounding.** :class:`~.certificate.StepCertifier`: the structured
-interior-point method (:mod:`edlfunnel.funnel.ipm`) or a cvxpy solver; the identity is
+interior-point method (:mod:`edlfunnel.sampled.ipm`) or a cvxpy solver; the identity is
 then checked on fresh samples and β rounded up by a rigorous bound on its residual. If
 the fresh-sample residual exceeds ``tol``, the step is re-solved with twice the samples; a
 step that still fails raises :class:`~.result.CertificateError` (or is flagged with
@@ -62,17 +62,17 @@ from scipy.linalg import eigh
 from .._checks import random_start
 from ..ellipsoids import Ellipsoid
 from ..progress import progress_bar
-from .certificate import SampledVariety, SampleSet, SpanningError, StepCertifier
+from ..sampled.certificate import SampledVariety, SampleSet, SpanningError, StepCertifier
 from .claims import describe_claim, expected_claim, seal
 from .disturbances import paper_disturbance_samples
-from .ipm import single_blas_thread
+from ..sampled.ipm import single_blas_thread
 from .linear import linear_stage_ratios
 from .options import SamplingSOSOptions, with_overrides
 from .result import CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure
 from .stage import (PREDICTION_MARGIN, PREDICTION_WINDOW, DiscreteStage, batch_step_models, build_stages,
                     evaluate_step_models, install_step_models, linear_step_maps, step_model_batch)
 from .workers import ModelWorker, default_workers
-from .varieties import FunnelVariety
+from ..sampled.varieties import FunnelVariety
 
 __all__ = ["sampling_sos", "goal_level"]
 

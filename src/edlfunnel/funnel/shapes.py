@@ -63,13 +63,13 @@ from .._checks import random_start
 from ..ellipsoids import Ellipsoid
 from ..progress import progress_bar
 from ..taylor_models import linear_image_bound
-from .certificate import SampleSet, fresh_sample_check, psd_part
-from .ipm import MaxDetSDP
+from ..sampled.certificate import SampleSet, fresh_sample_check, psd_part
+from ..sampled.ipm import MaxDetSDP
 from .claims import describe_claim, expected_claim, seal
 from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure,
                      shape_sdp_failure)
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, iterate_step_models, tail_bound, weighted_norm_bound
-from .varieties import FunnelVariety
+from ..sampled.varieties import FunnelVariety
 from .workers import ModelWorker, default_workers
 
 __all__ = ["optimized_funnel", "image_forms", "normalised_steps", "certified_level", "young_weights"]

@@ -49,7 +49,7 @@ from scipy.linalg import eigh
 
 from .._checks import random_start
 from ..polynomials import evaluate_basis
-from .certificate import (CHECK_POINTS_FACTOR, ResidualFit, SampledVariety, SpanningError, gram_form, psd_part,
+from ..sampled.certificate import (CHECK_POINTS_FACTOR, ResidualFit, SampledVariety, SpanningError, gram_form, psd_part,
                           spanning_sample)
 from .claims import claim_problems, containment_problem
 from .disturbances import paper_disturbance_samples
@@ -58,7 +58,7 @@ from .options import MultiplierSOSOptions, SamplingSOSOptions
 from .problem import FunnelProblem
 from .result import Funnel
 from .stage import PREDICTION_WINDOW, DiscreteStage, build_stages, evaluate_step_models
-from .varieties import FunnelVariety, SphereProduct
+from ..sampled.varieties import FunnelVariety, SphereProduct
 
 __all__ = ["verify", "Verification", "VERIFY_COLUMNS"]
 

@@ -26,7 +26,7 @@ import traceback
 
 import numpy as np
 
-from .ipm import single_blas_thread
+from ..sampled.ipm import single_blas_thread
 
 __all__ = ["ModelWorker", "default_workers"]
 

@@ -39,16 +39,17 @@ from typing import Any
 
 import numpy as np
 
-from ..polynomials import evaluate_basis, monomial_exponents
 from scipy.linalg import solve_triangular
+
+from .._checks import frozen_array
+from ..polynomials import evaluate_basis, monomial_exponents
 
 from ..taylor_models import ball_groups, bombieri_bound
 from .ipm import RankOneSDP
-from .result import GramBasis
 from .sdp import GramSDP
 from .varieties import independent_columns
 
-__all__ = ["SampleSet", "fresh_sample_check", "SampledVariety", "StepCertifier", "StepOutcome", "ResidualFit", "residual_bound", "fit_monomials",
+__all__ = ["GramBasis", "SampleSet", "fresh_sample_check", "SampledVariety", "StepCertifier", "StepOutcome", "ResidualFit", "residual_bound", "fit_monomials",
            "spanning_sample", "SpanningError", "gram_form", "psd_part", "CHECK_POINTS_FACTOR"]
 
 #: Fresh points of the check, per monomial independent on V: twice as many points as
@@ -194,6 +195,57 @@ def fresh_sample_check(sample_set, check_blocks, target, gram, tol, beta=1.0):
     residual_max = float(np.max(np.abs(residual)))
     bound, _ = sample_set.check_fit.bound(residual)
     return residual_max <= tol * max(1.0, abs(beta)), residual_max, bound
+
+
+@dataclass(frozen=True, eq=False)
+class GramBasis:
+    """The Gram basis of a sampled SOS certificate, block by block.
+
+    Attributes
+    ----------
+    family : {"hermite", "monomial"}
+        Products of probabilists' Hermite polynomials or monomials.
+    exponents : ndarray of int, shape (G, n_coords)
+        Exponents of the full basis of degree ≤ t in the variety's coordinates.
+    blocks : tuple of (ndarray of int, ndarray)
+        For every diagonal block of the Gram matrix: the rows of ``exponents`` it draws
+        from, and a matrix (G_b, G_b') whose columns combine them into a basis of their
+        restrictions to the variety, orthonormal on a pool of its points
+        (coordinate-ring reduction: directions that vanish on the variety, such as
+        zᵀz − 1, are dropped).
+    """
+
+    family: str
+    exponents: np.ndarray
+    blocks: tuple
+
+    def __post_init__(self):
+        object.__setattr__(self, "exponents", frozen_array(self.exponents, int))
+        object.__setattr__(self, "blocks", tuple((frozen_array(rows, int), frozen_array(reduction))
+                                                 for rows, reduction in self.blocks))
+
+    @property
+    def sizes(self):
+        """Side of every Gram block."""
+        return tuple(int(reduction.shape[1]) for _, reduction in self.blocks)
+
+    def evaluate(self, points):
+        """The basis blocks at points (M, n_coords): a list of arrays (M, G_b').
+
+        Parameters
+        ----------
+        points : ndarray, shape (M, n_coords)
+            Points in the variety's (dimensionless) coordinates.
+
+        Returns
+        -------
+        list of ndarray, each shape (M, G_b')
+            One array per Gram block, in the order of ``blocks``.
+        """
+        from ..polynomials import evaluate_basis
+
+        values = evaluate_basis(points, self.exponents, self.family)
+        return [values[:, rows] @ reduction for rows, reduction in self.blocks]
 
 
 @dataclass(frozen=True, eq=False)
