@@ -69,3 +69,34 @@ def test_rollout_stops_on_the_event_by_linear_interpolation():
     np.testing.assert_array_equal(whole.t, t)
     with pytest.raises(ValueError, match="stop"):
         rollout(decay, np.ones(1), t, np.zeros((41, 1)), stop=lambda x: x[0] - 2.0)
+
+
+def test_one_rk4_runs_on_taylor_models_and_arrays_alike(rng):
+    # The tracking step in Taylor-model arithmetic is the array step on every point of its
+    # domain up to the remainder: here a linear closed loop, whose order-1 model is exact,
+    # evaluated at sampled points of the ball against closed_loop_step at those points.
+    from edlfunnel.taylor_models import ModelVector, model_space
+    from edlfunnel.trajectory import closed_loop_step, tracking_rk4_step
+
+    A = rng.standard_normal((2, 2))
+    B = rng.standard_normal((2, 1))
+    system = System.linear(A, B)
+    t = np.array([0.0, 0.1])
+    reference = rollout(system, np.array([0.3, -0.2]), t, np.array([[0.5], [0.5]]))
+    K = rng.standard_normal((2, 1, 2))
+    space = model_space(2, 1, remainders=True, balls=(2,))
+    x = space.affine(reference.x[:1], np.eye(2)[None] * 0.1)
+    gain, u_ref = K[0], reference.u[0]
+
+    def closed_loop(xs, xr):
+        u = [u_ref[0] - sum(gain[0, j] * (xs[j] - xr[:, j]) for j in range(2))]
+        return ModelVector(system.taylor_models(xs, u))
+
+    models, _ = tracking_rk4_step(closed_loop, lambda xr: system.f(xr, u_ref), ModelVector(x), reference.x[:1],
+                                  np.array([[0.1]]))
+    y = rng.standard_normal((50, 2))
+    y /= np.linalg.norm(y, axis=1, keepdims=True) * rng.uniform(1.0, 2.0, (50, 1))
+    exact = closed_loop_step(system, reference, K, 0, reference.x[0] + 0.1 * y)
+    linear = np.stack([m.coefficients[0, 0] + y @ m.coefficients[1:3, 0] for m in models], axis=1)
+    assert np.allclose(linear, exact, rtol=0, atol=1e-13)
+    assert all(float(m.remainder[0]) < 1e-13 for m in models)

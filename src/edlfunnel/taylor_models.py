@@ -87,7 +87,7 @@ import sympy as sp
 
 from .polynomials import TruncatedAlgebra, evaluate_basis
 
-__all__ = ["TaylorModelSpace", "TaylorModel", "ErrorSymbols", "model_space", "bombieri_bound", "ball_groups",
+__all__ = ["TaylorModelSpace", "TaylorModel", "ModelVector", "ErrorSymbols", "model_space", "bombieri_bound", "ball_groups",
            "compile_expressions", "compact_symbols", "linear_image_bound", "FUNCTIONS", "exp", "log", "sin", "cos",
            "tan", "sqrt", "sinh", "cosh", "tanh", "reciprocal"]
 
@@ -644,6 +644,42 @@ class TaylorModel:
 
     def __rpow__(self, base):
         return exp(self * math.log(float(base)))
+
+
+class ModelVector:
+    """n components (Taylor models of one batch, or (B,) arrays) that add and scale like a (B, n) array.
+
+    What lets the state of a step in Taylor-model arithmetic run through the same RK4 as an
+    array of states (:func:`~edlfunnel.trajectory.rk4_stages`): a number scales every
+    component, and a (B, 1) column, as it would a (B, n) array, scales batch b of every
+    component by its row b.
+
+    Parameters
+    ----------
+    components : sequence of TaylorModel or ndarray, length n
+    """
+
+    __array_ufunc__ = None  # an array factor defers to __rmul__
+
+    def __init__(self, components):
+        self.components = list(components)
+
+    def __iter__(self):
+        return iter(self.components)
+
+    def __len__(self):
+        return len(self.components)
+
+    def __getitem__(self, j):
+        return self.components[j]
+
+    def __add__(self, other):
+        return ModelVector(a + b for a, b in zip(self.components, other))
+
+    def __rmul__(self, factor):
+        if np.ndim(factor) == 2:
+            factor = np.asarray(factor)[:, 0]
+        return ModelVector(factor * a for a in self.components)
 
 
 def linear_image_bound(matrix, generators, intervals):

@@ -27,7 +27,7 @@ import numpy as np
 
 from ._checks import as_finite_array, read_only
 
-__all__ = ["Trajectory", "rk4_step", "rollout", "simulate_closed_loop", "closed_loop_step", "CONTROLLERS"]
+__all__ = ["Trajectory", "rk4_step", "rk4_stages", "tracking_rk4_step", "rollout", "simulate_closed_loop", "closed_loop_step", "CONTROLLERS"]
 
 CONTROLLERS = ("tracking", "zoh")
 
@@ -100,6 +100,38 @@ class Trajectory:
         return np.diff(self.t)
 
 
+def rk4_stages(derivative, x, h):
+    """The stage states of one classical RK4 step of ẋ = derivative(x, i), and the state after it.
+
+    The one RK4 of the package: every integrator (rollouts, the tracking closed loop, its
+    Taylor models in the funnels) is this function on its own arithmetic.
+
+    Parameters
+    ----------
+    derivative : callable
+        ``derivative(state, i)`` returns ẋ at the state of stage i = 0, 1, 2, 3, in the
+        arithmetic of ``x``.
+    x : ndarray, shape (..., n), or any vector with ``+`` and multiplication by ``h``
+        State at the start of the step (a
+        :class:`~edlfunnel.taylor_models.ModelVector` of Taylor models, say).
+    h : float or ndarray broadcastable against ``x``
+        Step, in the time units of ``derivative`` (s for SI models).
+
+    Returns
+    -------
+    stages : list of 4 states
+        The states at which ``derivative`` was evaluated: x, x + h k₁/2, x + h k₂/2, x + h k₃.
+    x_next : state
+        x + h (k₁ + 2 k₂ + 2 k₃ + k₄) / 6.
+    """
+    stages, slopes = [x], []
+    for i, fraction in enumerate((0.5, 0.5, 1.0)):
+        slopes.append(derivative(stages[-1], i))
+        stages.append(x + fraction * h * slopes[-1])
+    slopes.append(derivative(stages[-1], 3))
+    return stages, x + (h / 6.0) * (slopes[0] + 2.0 * slopes[1] + 2.0 * slopes[2] + slopes[3])
+
+
 def rk4_step(derivative, x, h):
     """One classical RK4 step of ẋ = derivative(x) with step h (vectorised over leading axes).
 
@@ -117,11 +149,37 @@ def rk4_step(derivative, x, h):
     ndarray, shape (..., n)
         States after the step.
     """
-    k1 = derivative(x)
-    k2 = derivative(x + 0.5 * h * k1)
-    k3 = derivative(x + 0.5 * h * k2)
-    k4 = derivative(x + h * k3)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return rk4_stages(lambda state, _: derivative(state), x, h)[1]
+
+
+def tracking_rk4_step(closed_loop, reference_derivative, x, x_ref, h):
+    """One RK4 step of a tracking closed loop, the reference integrated in the same stages, for any arithmetic.
+
+    The feedback u = u*_k − K_k (x − x_ref) sees the reference's own motion inside the
+    step: the reference's RK4 stages from x*_k under u*_k are computed first, and stage i
+    of x is evaluated against the reference's stage i.
+
+    Parameters
+    ----------
+    closed_loop : callable
+        ``closed_loop(x_stage, reference_stage)`` returns ẋ of the closed loop.
+    reference_derivative : callable
+        ``reference_derivative(reference_stage)`` returns ẋ* = f(x*, u*_k).
+    x : state (see :func:`rk4_stages`)
+        The closed loop's state at t_k.
+    x_ref : ndarray, shape (..., n)
+        The reference at t_k.
+    h : float or ndarray
+        Step (s).
+
+    Returns
+    -------
+    x_next, x_ref_next
+        Both at t_{k+1}.
+    """
+    references, x_ref_next = rk4_stages(lambda state, _: reference_derivative(state), x_ref, h)
+    x_next = rk4_stages(lambda state, i: closed_loop(state, references[i]), x, h)[1]
+    return x_next, x_ref_next
 
 
 def check_substeps(substeps):
@@ -300,24 +358,6 @@ def closed_loop_step(system, reference, K, k, x, w=None, controller="tracking", 
         return x
     x_ref = reference.x[k][None, :]
     for _ in range(substeps):
-        x, x_ref = _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h)
+        x, x_ref = tracking_rk4_step(lambda xs, xr: system.f(xs, u_ref - (xs - xr) @ gain.T, w),
+                                     lambda xr: system.f(xr, u_ref), x, x_ref, h)
     return x
-
-
-def _tracking_rk4_step(system, x, x_ref, u_ref, gain, w, h):
-    """RK4 step of x under u = u_ref − K (x − x_ref), with x_ref integrated in the same stages.
-
-    The reference (one row) is integrated beside the S trajectories so that the feedback
-    sees the reference's own motion inside the step, without simulating it S times.
-    """
-    def stage(dx, dx_ref, scale):
-        xs, xr = x + scale * dx, x_ref + scale * dx_ref
-        return system.f(xs, u_ref - (xs - xr) @ gain.T, w), system.f(xr, u_ref)
-
-    k1, r1 = stage(0.0, 0.0, 0.0)
-    k2, r2 = stage(k1, r1, 0.5 * h)
-    k3, r3 = stage(k2, r2, 0.5 * h)
-    k4, r4 = stage(k3, r3, h)
-    x_next = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    x_ref_next = x_ref + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
-    return x_next, x_ref_next

@@ -79,8 +79,9 @@ import math
 import numpy as np
 
 from ..polynomials import evaluate_basis, monomial_index
-from ..taylor_models import (ErrorSymbols, TaylorModel, ball_groups, compact_symbols, linear_image_bound,
-                             model_space)
+from ..taylor_models import (ErrorSymbols, ModelVector, TaylorModel, ball_groups, compact_symbols,
+                             linear_image_bound, model_space)
+from ..trajectory import rk4_step, tracking_rk4_step
 
 __all__ = ["PaperStage", "DiscreteStage", "StepModel", "build_stages", "evaluate_step_models", "step_model_batch",
            "batch_step_models", "install_step_models", "iterate_step_models", "linear_step_maps",
@@ -106,20 +107,9 @@ def reference_defects(problem):
 def reference_defect(problem, k):
     """Relative RK4 defect of the reference at step k (see :data:`REFERENCE_DEFECT_RTOL`)."""
     ref = problem.reference
-    predicted = _reference_stages(problem.system, ref, k)[1]
+    predicted = rk4_step(lambda x: problem.system.f(x, ref.u[k]), ref.x[k], ref.t[k + 1] - ref.t[k])
     scale = np.linalg.norm(ref.x[k + 1] - ref.x[k]) + 1e-9 * (1 + np.linalg.norm(ref.x[k + 1]))
     return float(np.linalg.norm(predicted - ref.x[k + 1]) / scale)
-
-
-def _reference_stages(system, ref, k):
-    """The reference's own RK4 stage points from x*_k under u*_k, and its RK4 image."""
-    h = ref.t[k + 1] - ref.t[k]
-    points, slopes = [ref.x[k]], []
-    for fraction in (0.5, 0.5, 1.0):
-        slopes.append(system.f(points[-1], ref.u[k]))
-        points.append(ref.x[k] + fraction * h * slopes[-1])
-    slopes.append(system.f(points[-1], ref.u[k]))
-    return points, ref.x[k] + h / 6 * (slopes[0] + 2 * slopes[1] + 2 * slopes[2] + slopes[3])
 
 
 class _WhitenedStage:
@@ -723,37 +713,24 @@ def _stacked_generators(models, batch):
 def _rk4_step_models(system, ref, gains, knots, x0, w, substeps=1):
     """``substeps`` RK4 steps over each knot interval of the tracking closed loop, from the state models x0.
 
-    The reference is integrated beside the state with the same steps from x*_k, exactly as
-    :func:`~edlfunnel.trajectory.closed_loop_step` does: the feedback sees its motion.
+    The same step as :func:`~edlfunnel.trajectory.closed_loop_step`
+    (:func:`~edlfunnel.trajectory.tracking_rk4_step`), in Taylor-model arithmetic.
     """
     n = system.n
     u_ref, gain = ref.u[knots], gains[knots]
     h = ((ref.t[knots + 1] - ref.t[knots]) / substeps)[:, None]  # (B, 1)
     reference = np.array(ref.x[knots])  # (B, n)
 
-    def slope(x, x_ref):
+    def closed_loop(x, x_ref):
         u = [u_ref[:, i] - sum(gain[:, i, j] * (x[j] - x_ref[:, j]) for j in range(n)) for i in range(system.m)]
-        return system.taylor_models(x, u, w)
+        return ModelVector(system.taylor_models(x, u, w))
 
-    x = x0
+    x = ModelVector(x0)
     for substep in range(substeps):
         if substep:
-            x = compact_symbols(x, SYMBOLS_KEPT)
-        # The reference's own RK4 stages over this step.
-        points, slopes = [reference], []
-        for fraction in (0.5, 0.5, 1.0):
-            slopes.append(system.f(points[-1], u_ref))
-            points.append(reference + fraction * h * slopes[-1])
-        slopes.append(system.f(points[-1], u_ref))
-        increments, stage = [], x
-        for point, fraction in zip(points, (0.5, 0.5, 1.0, None)):
-            increments.append(slope(stage, point))
-            if fraction is not None:
-                stage = [a + fraction * h[:, 0] * b for a, b in zip(x, increments[-1])]
-        k1, k2, k3, k4 = increments
-        x = [a + (h[:, 0] / 6) * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-        reference = reference + h / 6 * (slopes[0] + 2 * slopes[1] + 2 * slopes[2] + slopes[3])
-    return x
+            x = ModelVector(compact_symbols(list(x), SYMBOLS_KEPT))
+        x, reference = tracking_rk4_step(closed_loop, lambda xr: system.f(xr, u_ref), x, reference, h)
+    return list(x)
 
 
 def stage_derivative(problem, k, xbar):
