@@ -236,7 +236,7 @@ def test_rk4_gap_of_a_scalar_loop_is_the_closed_form(substeps):
     A_cl, h = -1.5, 0.25
     error = abs(_rk4_polynomial(np.array([[A_cl * h]]), substeps)[0, 0] - math.exp(A_cl * h))
     exact = error * np.sqrt(funnel.rho[:-1] / funnel.rho[1:])
-    gaps = ef.funnel.stage.rk4_gap(problem, funnel, n_points=10, substeps=substeps)
+    gaps = ef.funnel.diagnostics.rk4_gap(problem, funnel, n_points=10, substeps=substeps)
     np.testing.assert_allclose(gaps, exact, rtol=1e-4)
 
 
@@ -255,17 +255,17 @@ def test_rk4_gap_of_a_linear_loop_approaches_the_largest_singular_value():
     difference = np.linalg.cholesky(metric).T @ (_rk4_polynomial(M, 1) - expm(M))
     exact = [np.linalg.norm(difference @ funnel.slice(k).whitening, 2) / math.sqrt(2.0 * funnel.rho[k + 1])
              for k in range(2)]
-    gaps = ef.funnel.stage.rk4_gap(problem, funnel, n_points=400, seed=1)
+    gaps = ef.funnel.diagnostics.rk4_gap(problem, funnel, n_points=400, seed=1)
     assert np.all(gaps <= np.array(exact) * (1 + 1e-6))
     assert np.all(gaps >= 0.99 * np.array(exact))
-    assert ef.funnel.stage.rk4_gap(problem, funnel, 1, n_points=400, seed=1) == gaps[1]
+    assert ef.funnel.diagnostics.rk4_gap(problem, funnel, 1, n_points=400, seed=1) == gaps[1]
 
 
 def test_rk4_gap_refuses_bad_arguments():
     problem, funnel = _linear_tracking_problem(np.array([[0.5]]), np.array([[1.0]]), np.array([[2.0]]))
     with pytest.raises(ValueError, match="knots"):
-        ef.funnel.stage.rk4_gap(problem, funnel, knots=[4])
+        ef.funnel.diagnostics.rk4_gap(problem, funnel, knots=[4])
     with pytest.raises(ValueError, match="n_points"):
-        ef.funnel.stage.rk4_gap(problem, funnel, n_points=1)
+        ef.funnel.diagnostics.rk4_gap(problem, funnel, n_points=1)
     with pytest.raises(ValueError, match="substeps"):
-        ef.funnel.stage.rk4_gap(problem, funnel, substeps=0)
+        ef.funnel.diagnostics.rk4_gap(problem, funnel, substeps=0)

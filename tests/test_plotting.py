@@ -101,7 +101,7 @@ def test_stage_derivative_of_small_deviations_is_the_linearised_quadratic_form()
     dt = problem.t[k + 1] - problem.t[k]
     M = 0.5 * (problem.P[k + 1] - problem.P[k]) / dt + 0.5 * (closed.T @ problem.P[k] + problem.P[k] @ closed)
     xbar = 1e-6 * np.random.default_rng(0).standard_normal((20, 3))
-    np.testing.assert_allclose(ef.funnel.stage.stage_derivative(problem, k, xbar), np.einsum("mi,ij,mj->m", xbar, M, xbar),
+    np.testing.assert_allclose(ef.funnel.diagnostics.stage_derivative(problem, k, xbar), np.einsum("mi,ij,mj->m", xbar, M, xbar),
                                rtol=1e-4)
 
 

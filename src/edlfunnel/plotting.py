@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from .ellipsoids import Ellipsoid
-from .funnel.stage import stage_derivative
+from .funnel.diagnostics import stage_derivative
 
 __all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube", "plot_stage_slice",
            "plot_region_of_attraction", "plot_entry_profile", "plot_footprint", "plot_entry_bounds",
@@ -249,7 +249,7 @@ def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=N
 
     The plane through x*_k spanned by the state coordinates ``dims`` cuts the boundary
     B_k = {V_k = ρ_k} in an ellipse (its matrix: the principal submatrix of P_k / ρ_k),
-    and V̇_k (:func:`~edlfunnel.funnel.stage.stage_derivative`) is evaluated on a grid of the plane. The outline
+    and V̇_k (:func:`~edlfunnel.funnel.diagnostics.stage_derivative`) is evaluated on a grid of the plane. The outline
     and the samples are images of evenly spaced and of uniform points of the unit circle
     under the ellipse's whitening (:meth:`~edlfunnel.ellipsoids.Ellipsoid.from_unit_sphere`):
     the paper's rescaling of random points onto B_k, applied to whitened Gaussian points,

@@ -85,7 +85,7 @@ from ..trajectory import rk4_step, tracking_rk4_step
 
 __all__ = ["PaperStage", "DiscreteStage", "StepModel", "build_stages", "evaluate_step_models", "step_model_batch",
            "batch_step_models", "install_step_models", "iterate_step_models", "linear_step_maps",
-           "step_taylor_models", "reference_defects", "reference_defect", "weighted_norm_bound", "rk4_gap", "stage_derivative",
+           "step_taylor_models", "reference_defects", "reference_defect", "weighted_norm_bound",
            "REFERENCE_DEFECT_RTOL"]
 
 #: Largest relative RK4 defect ‖RK4(x*_k) − x*_{k+1}‖ / (‖x*_{k+1} − x*_k‖ + 1e-9 (1 + ‖x*_{k+1}‖))
@@ -733,28 +733,6 @@ def _rk4_step_models(system, ref, gains, knots, x0, w, substeps=1):
     return list(x)
 
 
-def stage_derivative(problem, k, xbar):
-    """The paper's V̇_k at deviations x̄ (nominal w = 0), shape (M,), with the exact dynamics.
-
-    V̇_k(x̄) = ½ x̄ᵀ (P_{k+1} − P_k) x̄ / Δt + x̄ᵀ P_k [f_k(x*_k + x̄) − f_k(x*_k)], the time
-    derivative of V along the closed loop with the finite-difference Ṗ of Appendix A (the
-    paper's Figure 4 draws its zero level set).
-
-    Parameters
-    ----------
-    problem : FunnelProblem
-    k : int
-    xbar : ndarray, shape (M, n)
-        Deviations from x*_k.
-    """
-    system, ref = problem.system, problem.reference
-    dt = ref.t[k + 1] - ref.t[k]
-    u = ref.u[k] - xbar @ problem.K[k].T
-    growth = system.f(ref.x[k] + xbar, u) - system.f(ref.x[k], ref.u[k])
-    change = 0.5 * np.sum((xbar @ (problem.P[k + 1] - problem.P[k])) * xbar, axis=1) / dt
-    return change + np.einsum("mi,mi->m", growth, xbar @ problem.P[k])
-
-
 def build_stages(problem, stage, order, remainder=True, substeps=1):
     """One stage object per step k = 0 … N − 2.
 
@@ -775,93 +753,3 @@ def build_stages(problem, stage, order, remainder=True, substeps=1):
     if stage == "paper":
         return [PaperStage(problem, k, int(order)) for k in range(problem.n_knots - 1)]
     return [DiscreteStage(problem, k, int(order), remainder, substeps) for k in range(problem.n_knots - 1)]
-
-
-def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, substeps=None):
-    """How far the certified RK4 closed loop is from the continuous flow, slice by slice.
-
-    For each step k, points of the slice F_k and of W are drawn (half on the boundaries)
-    and integrated over [t_k, t_{k+1}] with the tracking law twice: by RK4 with the
-    funnel's ``substeps`` (the loop its certificate covers) and by
-    :func:`scipy.integrate.solve_ivp` (DOP853, ``rtol``, all points in one stacked
-    integration). The gap of step k is the largest difference Δx in the next slice's
-    metric, √(½ Δxᵀ M Δx) for F_{k+1} = {½ x̄ᵀ M x̄ ≤ 1} (with fixed shapes, M = P_{k+1}/ρ_{k+1}:
-    the P_{k+1} norm relative to the radius √(2ρ_{k+1})). It is measured on samples, not
-    bounded: a gap g can let the continuous flow leave slice k + 1 by up to about g of its
-    radius (2g of its level) where the certificate is tight.
-
-    Parameters
-    ----------
-    problem : FunnelProblem
-    funnel : Funnel
-        Of ``problem``; its levels give the slices.
-    knots : int or sequence of int, optional
-        Steps k → k + 1 to measure (default: every step).
-    n_points : int
-        Points per slice.
-    seed : int or numpy.random.Generator
-    rtol : float
-        Relative tolerance of the reference integration (absolute: ``rtol`` · 1e-3).
-    substeps : int, optional
-        RK4 steps per interval (default: the funnel's ``options.substeps``, else 1).
-
-    Returns
-    -------
-    float or ndarray
-        The gap of step ``knots`` when it is an int, else one per step, shape (K,).
-
-    Examples
-    --------
-    >>> import edlfunnel as ef
-    >>> problem = ef.scenarios.dubins()  # 61 knots, steps of 0.1 s
-    >>> funnel = ef.sampling_sos(problem)
-    >>> gaps = rk4_gap(problem, funnel, n_points=20)
-    >>> gaps.shape, bool(0 < gaps.max() < 1e-4)
-    ((60,), True)
-    """
-    from scipy.integrate import solve_ivp
-
-    from .._checks import as_generator
-    from ..trajectory import check_substeps, closed_loop_step
-
-    system, ref = problem.system, problem.reference
-    n, p = system.n, system.p
-    if int(n_points) != n_points or n_points < 2:
-        raise ValueError(f"n_points must be an integer >= 2, got {n_points}")
-    n_points = int(n_points)
-    if substeps is None:
-        substeps = getattr(getattr(funnel, "options", None), "substeps", 1)
-    substeps = check_substeps(substeps)
-    single = np.ndim(knots) == 0 and knots is not None
-    steps = np.arange(problem.n_knots - 1) if knots is None else np.atleast_1d(np.asarray(knots, dtype=int))
-    if steps.size and (steps.min() < 0 or steps.max() > problem.n_knots - 2):
-        raise ValueError(f"knots must lie in 0 … {problem.n_knots - 2}, got {knots}")
-    rng = as_generator(seed)
-    # Every slice's points are drawn, in order, so that a step's gap is the same whichever
-    # steps are asked for.
-    draws = []
-    for k in range(problem.n_knots - 1):
-        slice_k = funnel.slice(k)
-        x0 = slice_k.sample_interior(n_points, rng)
-        x0[: n_points // 2] = slice_k.sample_boundary(n_points // 2, rng)
-        draws.append((x0, problem.disturbance_set.sample_interior(n_points, rng) if p else None))
-    gaps = np.empty(steps.size)
-    for index, k in enumerate(steps):
-        x0, w = draws[k]
-        stepped = closed_loop_step(system, ref, problem.K, k, x0, w, substeps=substeps)
-        gain, u_ref = problem.K[k], ref.u[k]
-
-        def rhs(_, state):
-            x, x_ref = state[: n * n_points].reshape(n_points, n), state[n * n_points :]
-            u = u_ref - (x - x_ref) @ gain.T
-            return np.concatenate([system.f(x, u, w).ravel(), system.f(x_ref, u_ref)])
-
-        run = solve_ivp(rhs, (ref.t[k], ref.t[k + 1]), np.concatenate([x0.ravel(), ref.x[k]]), method="DOP853",
-                        rtol=rtol, atol=rtol * 1e-3)
-        if not run.success:
-            raise RuntimeError(f"rk4_gap: the reference integration of step {k} failed: {run.message}")
-        flow = run.y[: n * n_points, -1].reshape(n_points, n)
-        # In the next slice's own metric (its shape may not be P_{k+1}): √(½ ΔxᵀMΔx).
-        next_slice = funnel.slice(k + 1)
-        gaps[index] = math.sqrt(next_slice.value(next_slice.center + stepped - flow).max())
-    return float(gaps[0]) if single else gaps
