@@ -53,8 +53,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Optional
+import dataclasses
 
 import numpy as np
 from scipy.linalg import eigh
@@ -62,12 +61,13 @@ from scipy.linalg import eigh
 from .._checks import random_start
 from ..ellipsoids import Ellipsoid
 from ..progress import progress_bar
-from ..sampled.certificate import SampledVariety, SampleSet, SpanningError, StepCertifier
+from ..sampled.certificate import SampledVariety, SpanningError, StepCertifier
 from .claims import describe_claim, expected_claim, seal
 from .disturbances import paper_disturbance_samples
 from ..sampled.ipm import single_blas_thread
 from .linear import linear_stage_ratios
 from .options import SamplingSOSOptions, with_overrides
+from .programs import Solve, StepPrograms, StepResult
 from .result import CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure
 from .stage import (PREDICTION_MARGIN, PREDICTION_WINDOW, DiscreteStage, batch_step_models, build_stages,
                     evaluate_step_models, install_step_models, linear_step_maps, step_model_batch)
@@ -77,103 +77,42 @@ from ..sampled.varieties import FunnelVariety
 __all__ = ["sampling_sos", "goal_level"]
 
 
-@dataclass
-class _Step:
-    """One certified (or failed) step at one level."""
-
-    ratio: float  # certified ρ_{k+1} / ρ_k (NaN when the SDP failed)
-    ok: bool
-    outcome: object
-    certifier: Optional[StepCertifier]
-    variety: FunnelVariety
-    rounds: int = 0
-    solves: int = 1
-    solve_time: float = 0.0
-    remainder: float = math.nan
-    injective: Optional[bool] = None
-    failure: str = ""
-    newton: dict = field(default_factory=dict)
-    taylor_models: float = math.nan  # Taylor models of the step computed so far (discrete stage)
+def _step_programs(problem, options, degree, rng):
+    """The fixed-shape programs of one funnel: a :class:`~edlfunnel.sampled.StepCertifier` per variety."""
+    return StepPrograms(options, degree, rng,
+                        lambda sample_set: StepCertifier(sample_set, options.solver, options.solver_options))
 
 
-class _StepCertifiers:
-    """The step-certifier object of one funnel: sample sets and SDPs per variety, with re-sampling rounds.
+def _solve_step(stage, rho, interior, programs, options):
+    """The certified bound of the stage's model at level ρ_k on the slice (boundary or ball), with its rounds.
 
-    The lifted varieties (slice boundary or ball, times the lifted W) are sampled once and
-    their SDP built once; a failed check re-draws twice the samples and keeps the larger
-    set for the following steps. With the paper's disturbance sampling every step draws
-    its own samples (they depend on the Newton roots at that step).
+    Returns
+    -------
+    Rounds, dict
+        The solves, and the Newton counts of the paper's disturbance sampling (else empty).
     """
+    variety = FunnelVariety(stage.n, stage.p, interior)
+    evaluate = lambda y: stage.values(*variety.split(y), rho)  # noqa: E731
 
-    def __init__(self, problem, options, degree, rng):
-        self.problem, self.options, self.degree, self.rng = problem, options, degree, rng
-        self.n, self.p = problem.system.n, problem.system.p
-        self.paper_disturbances = options.disturbance_sampling == "paper" and self.p > 0
-        self.requested = float(options.sample_factor) if options.n_samples is None else int(options.n_samples)
-        self._lifted, self._first = {}, {}
-        self.warm = {}  # the last outcome on each variety, whose solution starts the next solve
+    def attempt(sample_set, certifier, warm):
+        outcome = certifier.certify(evaluate, options.tol, warm)
+        usable = outcome.solution is not None and np.isfinite(outcome.raw_beta)
+        return Solve(outcome.ok, outcome, outcome.solve_time, outcome if usable else None)
 
-    def _build(self, variety, count, hilbert=None):
-        sample_set = SampleSet.draw(variety.sphere_product, self.degree, self.options.basis, count, self.rng,
-                                    variety.slack_indices, hilbert)
-        return StepCertifier(sample_set, self.options.solver, self.options.solver_options)
+    if not (options.disturbance_sampling == "paper" and stage.p > 0):
+        return programs.solve(interior, variety, attempt), {}
+    reports = []
 
-    def certify(self, stage, rho, interior):
-        """Certified bound of the stage's model at level ρ_k on the slice (boundary or ball).
+    def sampler(count, rng):
+        points, report = paper_disturbance_samples(stage, rho, count, rng)
+        reports.append(report)
+        return points
 
-        Returns
-        -------
-        outcome, certifier, rounds, solves, solve_time, newton
-        """
-        variety = FunnelVariety(self.n, self.p, interior)
-        evaluate = lambda y: stage.values(*variety.split(y), rho)  # noqa: E731
-        newton, reports = {}, []
-        if self.paper_disturbances:
-            def sampler(count, rng):
-                points, report = paper_disturbance_samples(stage, rho, count, rng)
-                reports.append(report)
-                return points
-            certifier = self._build_paper(sampler, self.requested)
-        else:
-            if interior not in self._lifted:
-                self._lifted[interior] = self._build(variety, self.requested)
-                self._first[interior] = self._lifted[interior].sample_set.samples.shape[0]
-            certifier = self._lifted[interior]
-        rounds = solves = 0
-        solve_time = 0.0
-        while True:
-            # The previous step's solution of the same program starts this one (consecutive
-            # steps are nearly alike): a fifth fewer interior-point iterations.
-            outcome = certifier.certify(evaluate, self.options.tol, self.warm.get(interior))
-            if outcome.solution is not None and np.isfinite(outcome.raw_beta):
-                self.warm[interior] = outcome
-            solves += 1
-            solve_time += outcome.solve_time
-            size = certifier.sample_set.samples.shape[0]
-            # A larger set is kept for the next steps, but never grows past max_rounds doublings
-            # of the first: a check that fails step after step (a solver tolerance looser than
-            # tol, say) must not double the samples at every step until memory runs out.
-            largest = self._first.get(interior, size) * 2 ** self.options.max_rounds
-            if outcome.ok or rounds >= self.options.max_rounds or (not self.paper_disturbances and size >= largest):
-                break
-            rounds += 1
-            doubled = min(2 * size, largest) if not self.paper_disturbances else 2 * size
-            if self.paper_disturbances:
-                certifier = self._build_paper(sampler, doubled)
-            else:
-                certifier = self._lifted[interior] = self._build(variety, doubled, certifier.hilbert)
-        if reports:
-            newton = dict(affine_in_w=int(all(r.affine for r in reports)),
-                          newton_starts=sum(r.starts for r in reports),
-                          roots_inside=sum(r.inside for r in reports),
-                          newton_failed=sum(r.failed for r in reports))
-        return outcome, certifier, rounds, solves, solve_time, newton
-
-    def _build_paper(self, sampler, count):
-        """A per-step sample set on the paper's disturbance variety (a union of sets, not a sphere product)."""
-        variety = SampledVariety((self.n, self.p), self.n + self.p, sampler)
-        sample_set = SampleSet.draw(variety, self.degree, self.options.basis, count, self.rng)
-        return StepCertifier(sample_set, self.options.solver, self.options.solver_options)
+    rounds = programs.solve(interior, SampledVariety((stage.n, stage.p), stage.n + stage.p, sampler), attempt,
+                            per_step=True)
+    newton = dict(affine_in_w=int(all(r.affine for r in reports)), newton_starts=sum(r.starts for r in reports),
+                  roots_inside=sum(r.inside for r in reports), newton_failed=sum(r.failed for r in reports))
+    return rounds, newton
 
 
 def goal_level(problem, goal):
@@ -250,16 +189,16 @@ def _fixed_shape_funnel(problem, options):
     rng, seed = random_start(options.seed)
     stages = build_stages(problem, options.stage, options.order, options.bounds_remainder, options.substeps)
     degree = math.ceil(stages[0].degree / 2) + options.d
-    certifiers = _StepCertifiers(problem, options, degree, rng)
+    programs = _step_programs(problem, options, degree, rng)
     N = problem.n_knots
     solves, solve_times = np.zeros(N - 1, dtype=int), np.zeros(N - 1)
 
     def step(k, rho_k):
-        result = _certify_step(stages[k], rho_k, certifiers, options)
-        solves[k] += result.solves
-        solve_times[k] += result.solve_time
-        result.taylor_models = getattr(stages[k], "evaluations", math.nan)
-        return result
+        result = _certify_step(stages[k], rho_k, programs, options)
+        if result.rounds is not None:
+            solves[k] += result.rounds.solves
+            solve_times[k] += result.rounds.solve_time
+        return dataclasses.replace(result, taylor_models=getattr(stages[k], "evaluations", math.nan))
 
     rho = np.empty(N)
     steps = [None] * (N - 1)
@@ -301,52 +240,50 @@ def _fixed_shape_funnel(problem, options):
     return _assemble(problem, options, seed, rho, steps, solves, solve_times, time.perf_counter() - start)
 
 
-def _certify_step(stage, rho_k, certifiers, options):
+def _certify_step(stage, rho_k, programs, options):
     """Certify one step at level ρ_k: the model's bound, the remainder, and the level of the exact step."""
     discrete = isinstance(stage, DiscreteStage)
     injective = None
+    boundary = FunnelVariety(stage.n, stage.p)
     try:
         if discrete:
             model = stage.model(rho_k)
             injective = model.injective
             if stage.bounds_remainder and not (np.isfinite(model.interval) and np.isfinite(model.tail)):
-                return _Step(math.nan, False, None, None, FunnelVariety(stage.n, stage.p), injective=injective,
-                             failure="the slice leaves the domain of the dynamics' Taylor model "
-                                     f"(level {rho_k:.3g}): no remainder bound exists")
+                return StepResult(False, "the slice leaves the domain of the dynamics' Taylor model "
+                                         f"(level {rho_k:.3g}): no remainder bound exists", math.nan, boundary,
+                                  injective)
         interior = discrete and (options.interior == "ball" or not injective)
-        outcome, certifier, rounds, solves, solve_time, newton = certifiers.certify(stage, rho_k, interior)
+        rounds, newton = _solve_step(stage, rho_k, interior, programs, options)
     except FloatingPointError as err:  # the stage overflows on the samples: a slice far too large
-        return _Step(math.nan, False, None, None, FunnelVariety(stage.n, stage.p), injective=injective,
-                     failure=f"{err} (level {rho_k:.3g})")
+        return StepResult(False, f"{err} (level {rho_k:.3g})", math.nan, boundary, injective)
     except SpanningError as err:  # the residual cannot be checked on the variety's samples
-        return _Step(math.nan, False, None, None, FunnelVariety(stage.n, stage.p), injective=injective,
-                     failure=f"the fresh samples cannot check the residual: {err}")
-    variety = FunnelVariety(stage.n, stage.p, interior)
-    result = _Step(math.nan, outcome.ok, outcome, certifier, variety, rounds, solves, solve_time,
-                   injective=injective, newton=newton)
+        return StepResult(False, f"the fresh samples cannot check the residual: {err}", math.nan, boundary,
+                          injective)
+    outcome = rounds.solve.solution
+    result = functools.partial(StepResult, variety=FunnelVariety(stage.n, stage.p, interior), injective=injective,
+                               rounds=rounds, newton=newton)
     if not np.isfinite(outcome.raw_beta):
-        result.failure = f"the SDP failed (status {outcome.status})"
-        return result
+        return result(False, f"the SDP failed (status {outcome.status})", math.nan)
     bound = outcome.beta if outcome.ok else outcome.raw_beta
-    if not outcome.ok:
-        result.failure = (f"certificate not verified (status {outcome.status}, fresh-sample residual "
-                          f"{outcome.residual_max:.3g} > tol {options.tol:g}, {outcome.samples} samples)")
+    ok, failure = outcome.ok, ""
+    if not ok:
+        failure = (f"certificate not verified (status {outcome.status}, fresh-sample residual "
+                   f"{outcome.residual_max:.3g} > tol {options.tol:g}, {outcome.samples} samples)")
     if not bound > 0:
-        result.ok, result.failure = False, f"non-positive level beta = {bound:.3g}"
-        return result
+        return result(False, f"non-positive level beta = {bound:.3g}", math.nan)
+    remainder = math.nan
     if discrete:
-        result.ratio = stage.level(bound, rho_k) / rho_k
+        ratio = stage.level(bound, rho_k) / rho_k
         if stage.bounds_remainder:
-            result.remainder = result.ratio * rho_k - bound * rho_k
-            if result.remainder > bound * rho_k:
-                result.ok = False
-                result.failure = model_failure(result.remainder, bound * rho_k, stage.order, options)
+            remainder = ratio * rho_k - bound * rho_k
+            if remainder > bound * rho_k:
+                ok, failure = False, model_failure(remainder, bound * rho_k, stage.order, options)
     else:
-        result.ratio = bound
-    if options.max_level is not None and result.ratio * rho_k > options.max_level:
-        result.ok = False
-        result.failure = f"level {result.ratio * rho_k:.3g} exceeds max_level {options.max_level:g}"
-    return result
+        ratio = bound
+    if options.max_level is not None and ratio * rho_k > options.max_level:
+        ok, failure = False, f"level {ratio * rho_k:.3g} exceeds max_level {options.max_level:g}"
+    return result(ok, failure, ratio, remainder=remainder)
 
 
 def _accept(k, step, options):
@@ -516,24 +453,23 @@ def _assemble(problem, options, seed, rho, steps, solves, solve_times, total_tim
     records, certificates = [None] * N, []
     for k, step in enumerate(steps):
         row = empty_record()
-        outcome = step.outcome
+        outcome, sample_set = step.solution, step.sample_set
         row.update(status=outcome.status, checked=bool(step.ok), beta=outcome.raw_beta,
                    residual_max=outcome.residual_max, residual_bound=outcome.residual_bound,
                    remainder=step.remainder, injective=step.injective,
                    variety="ball" if step.variety.interior else "boundary", samples=outcome.samples,
                    rows=outcome.rows, gram_size=outcome.gram_size, solve_time=solve_times[k],
-                   sdp_solves=int(solves[k]), rounds=step.rounds, taylor_models=step.taylor_models, **step.newton)
+                   sdp_solves=int(solves[k]), rounds=step.rounds.rounds, taylor_models=step.taylor_models, **step.newton)
         if np.isfinite(step.remainder) and step.ratio > 0:
             row["remainder_share"] = 1.0 - (outcome.beta if step.ok else outcome.raw_beta) / step.ratio
         records[k + 1 if forward else k] = row
-        sample_set = step.certifier.sample_set
         certificates.append(StepCertificate(
             knot=k, level_from=float(rho[k]), level_to=float(rho[k + 1]), beta=float(outcome.raw_beta),
             residual_bound=float(outcome.residual_bound), remainder=float(step.remainder), gram=outcome.gram,
             basis=sample_set.basis, variety=sample_set.dims, interior=step.variety.interior,
             injective=step.injective, sample_digest=sample_set.digest, residual_monomials=sample_set.fit_exponents,
             samples=outcome.samples, rows=outcome.rows,
-            status=outcome.status, solve_time=outcome.solve_time, rounds=step.rounds, checked=bool(step.ok)))
+            status=outcome.status, solve_time=outcome.solve_time, rounds=step.rounds.rounds, checked=bool(step.ok)))
     edge = empty_record()
     edge.update(status="initial set" if forward else "goal", checked=True)
     records[0 if forward else -1] = edge

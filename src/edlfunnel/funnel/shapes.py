@@ -54,7 +54,9 @@ with the slices' size), and stores P̃, Q and the rest in its certificates.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+from dataclasses import dataclass
 import time
 
 import numpy as np
@@ -63,11 +65,12 @@ from .._checks import random_start
 from ..ellipsoids import Ellipsoid
 from ..progress import progress_bar
 from ..taylor_models import linear_image_bound
-from ..sampled.certificate import SampleSet, fresh_sample_check, psd_part
-from ..sampled.ipm import MaxDetSDP
+from ..sampled.certificate import fresh_sample_check, psd_part
+from ..sampled.ipm import MaxDetSDP, ShapeSolution
 from .claims import describe_claim, expected_claim, seal
 from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure,
                      shape_sdp_failure)
+from .programs import Solve, StepPrograms, StepResult
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, iterate_step_models, tail_bound, weighted_norm_bound
 from ..sampled.varieties import FunnelVariety
 from .workers import ModelWorker, default_workers
@@ -197,37 +200,19 @@ def image_forms(model, z, v):
     return forms
 
 
-class _ShapeCertifiers:
-    """Sample sets and max-det SDPs per variety (boundary or ball), built once, with re-sampling rounds."""
+@dataclass(frozen=True)
+class _CheckedShape:
+    """A max-det solve and its fresh-sample check: the residual's largest value and its rigorous bound."""
 
-    def __init__(self, problem, options, degree, rng):
-        self.problem, self.options, self.degree, self.rng = problem, options, degree, rng
-        self.n, self.p = problem.system.n, problem.system.p
-        self.requested = float(options.sample_factor) if options.n_samples is None else int(options.n_samples)
-        self._sets, self._first = {}, {}
-        self.warm = {}  # the last solution of every SDP: consecutive steps start from it
+    solution: ShapeSolution
+    residual_max: float
+    bound: float
 
-    def larger(self, interior):
-        """Twice the current samples of a variety, capped at max_rounds doublings of its first set (None at the cap).
 
-        The larger set is kept for the next steps; the cap stops a check that fails step
-        after step from doubling the samples at every step.
-        """
-        size = self._sets[interior][0].samples.shape[0]
-        largest = self._first[interior] * 2 ** self.options.max_rounds
-        return min(2 * size, largest) if size < largest else None
-
-    def get(self, interior, count=None):
-        if interior not in self._sets or count is not None:
-            variety = FunnelVariety(self.n, self.p, interior)
-            hilbert = self._sets[interior][0].hilbert if interior in self._sets else None
-            sample_set = SampleSet.draw(variety.sphere_product, self.degree, self.options.basis,
-                                        self.requested if count is None else count, self.rng,
-                                        variety.slack_indices, hilbert)
-            options = dict(self.options.solver_options)
-            self._sets[interior] = (sample_set, MaxDetSDP(sample_set.basis.evaluate(sample_set.samples), **options))
-            self._first.setdefault(interior, sample_set.samples.shape[0])
-        return self._sets[interior]
+def _shape_programs(options, degree, rng):
+    """The shape-optimised programs of one funnel: a :class:`~edlfunnel.sampled.ipm.MaxDetSDP` per variety."""
+    return StepPrograms(options, degree, rng, lambda sample_set: MaxDetSDP(
+        sample_set.basis.evaluate(sample_set.samples), **dict(options.solver_options)))
 
 
 def optimized_funnel(problem, options):
@@ -259,7 +244,7 @@ def optimized_funnel(problem, options):
     n, N = problem.system.n, problem.n_knots
     order, remainder = options.order, options.bounds_remainder
     degree = order + options.d  # the identity has degree 2r: t = r (+ d)
-    certifiers = _ShapeCertifiers(problem, options, degree, rng)
+    programs = _shape_programs(options, degree, rng)
     shapes = np.empty((N, n, n))
     shapes[0] = problem.initial_set.matrix  # F_1 is the initial set itself
     records, certificates, failed = [None] * N, [], []
@@ -282,17 +267,16 @@ def optimized_funnel(problem, options):
                     except np.linalg.LinAlgError:
                         raise CertificateError(f"step {k} -> {k + 1}: the linearised step map is singular",
                                                knot=k) from None
-                    step = _certify_shape_step(problem, k, anchor, u, A, zonotope, order, remainder, certifiers,
-                                               options)
-                    solver_time += step["solve_time"]
-                    if not step["ok"]:
-                        message = f"step {k} -> {k + 1}: {step['failure']}"
-                        if options.on_failure == "raise" or step["next"] is None:
+                    step = _certify_shape_step(problem, u, A, zonotope, order, remainder, programs, options)
+                    solver_time += 0.0 if step.rounds is None else step.rounds.solve_time
+                    if not step.ok:
+                        message = f"step {k} -> {k + 1}: {step.failure}"
+                        if options.on_failure == "raise" or step.next_shape is None:
                             raise CertificateError(message, knot=k)
                         failed.append(message)
-                    shapes[k + 1] = step["next"]
-                    records[k + 1] = step["record"]
-                    certificates.append(step["certificate"])
+                    shapes[k + 1] = step.next_shape
+                    records[k + 1], certificate = _shape_outputs(k, anchor, step)
+                    certificates.append(certificate)
                     bar.update()
     except CertificateError as error:
         if k > 0:  # hand back the steps that did certify
@@ -334,21 +318,17 @@ def _shape_funnel(problem, options, seed, shapes, records, certificates, failed,
     )
 
 
-def _certify_shape_step(problem, k, anchor, u, A, zonotope, order, remainder, certifiers, options):
-    """The slice at knot k + 1 from the image of the anchor's slice: the level-1 shape, its record and certificate."""
-    failure = ""
+def _certify_shape_step(problem, u, A, zonotope, order, remainder, programs, options):
+    """The slice at knot k + 1 from the image of the anchor's slice: the level-1 shape and its level."""
     if remainder and not all(np.all(np.isfinite(part)) for part in zonotope):
-        return dict(ok=False, next=None, solve_time=0.0,
-                    failure="the slice leaves the domain of the dynamics' Taylor model: no remainder bound exists")
+        return StepResult(False, "the slice leaves the domain of the dynamics' Taylor model: no remainder bound exists",
+                          math.nan, FunnelVariety(problem.system.n, problem.system.p))
     interior = options.interior == "ball" or not u.injective
     variety = FunnelVariety(problem.system.n, problem.system.p, interior)
-    rounds, solve_time = 0, 0.0
-    sample_set, sdp = certifiers.get(interior)
-    while True:
+
+    def attempt(sample_set, sdp, warm):
         z, v = variety.split(sample_set.samples)
-        solution = sdp.solve(image_forms(u, z, v), start=certifiers.warm.get(id(sdp)))
-        certifiers.warm[id(sdp)] = solution
-        solve_time += solution.solve_time
+        solution = sdp.solve(image_forms(u, z, v), start=warm)
         ok, residual_max, bound = False, math.inf, math.inf
         if np.all(np.isfinite(solution.shape)):
             gram = tuple(psd_part(g) for g in solution.gram)
@@ -357,40 +337,50 @@ def _certify_shape_step(problem, k, anchor, u, A, zonotope, order, remainder, ce
             ok, residual_max, bound = fresh_sample_check(
                 sample_set, sample_set.basis.evaluate(sample_set.check_samples),
                 1.0 - np.einsum("mij,ij->m", image_forms(u, zc, vc), solution.shape), gram, options.tol)
-        larger = certifiers.larger(interior)
-        if ok or rounds >= options.max_rounds or larger is None:
-            break
-        rounds += 1
-        sample_set, sdp = certifiers.get(interior, larger)
+        return Solve(ok, _CheckedShape(solution, residual_max, bound), solution.solve_time, solution)
+
+    rounds = programs.solve(interior, variety, attempt)
+    checked = rounds.solve.solution
+    solution, ok = checked.solution, rounds.solve.ok
+    result = functools.partial(StepResult, variety=variety, injective=u.injective, rounds=rounds)
     if not np.all(np.isfinite(solution.shape)):
-        return dict(ok=False, next=None, failure=shape_sdp_failure(solution.status, order), solve_time=solve_time)
+        return result(False, shape_sdp_failure(solution.status, order), math.nan)
     if np.linalg.eigvalsh(solution.shape)[0] <= 0:  # possible on the "optimal_inaccurate" path
-        return dict(ok=False, next=None, solve_time=solve_time,
-                    failure=f"the max-det SDP returned a shape that is not positive definite (status {solution.status})")
+        return result(False, "the max-det SDP returned a shape that is not positive definite "
+                             f"(status {solution.status})", math.nan)
+    failure = ""
     if not ok:
         failure = (f"certificate not verified (status {solution.status}, fresh-sample residual "
-                   f"{residual_max:.3g} > tol {options.tol:g}, {sample_set.samples.shape[0]} samples)")
-    model_level = 1.0 + (bound if ok else 0.0)
+                   f"{checked.residual_max:.3g} > tol {options.tol:g}, {rounds.sample_set.samples.shape[0]} samples)")
+    model_level = 1.0 + (checked.bound if ok else 0.0)
     level = certified_level(u, A, zonotope, solution.shape, model_level, remainder)
     if remainder and level - model_level > model_level:
         ok, failure = False, model_failure(level - model_level, model_level, order, options)
     A_inv = np.linalg.inv(A)
     next_shape = A_inv.T @ solution.shape @ A_inv / level
     next_shape = 0.5 * (next_shape + next_shape.T)
-    record = empty_record()
-    record.update(status=solution.status, checked=bool(ok), beta=1.0, residual_max=residual_max,
-                  residual_bound=bound, remainder=level - model_level,
-                  remainder_share=1.0 - model_level / level, injective=u.injective,
-                  variety="ball" if interior else "boundary", samples=sample_set.samples.shape[0],
-                  rows=sdp.rank, gram_size=sdp.gram_size, solve_time=solve_time, sdp_solves=rounds + 1,
-                  rounds=rounds, condition=float(np.linalg.cond(next_shape)))
-    certificate = StepCertificate(
-        knot=k, level_from=1.0, level_to=level, beta=1.0, residual_bound=bound, remainder=level - model_level,
-        gram=solution.gram, basis=sample_set.basis, variety=sample_set.dims, interior=interior,
-        injective=u.injective, sample_digest=sample_set.digest, residual_monomials=sample_set.fit_exponents,
-        samples=sample_set.samples.shape[0], rows=sdp.rank, status=solution.status, solve_time=solve_time,
-        rounds=rounds, shape=solution.shape, anchor=anchor)
     if not np.all(np.isfinite(next_shape)) or np.linalg.eigvalsh(next_shape)[0] <= 0:
-        return dict(ok=False, next=None, failure="the next shape is not positive definite", solve_time=solve_time)
-    return dict(ok=ok, next=next_shape, failure=failure, record=record, certificate=certificate,
-                solve_time=solve_time)
+        return result(False, "the next shape is not positive definite", level, remainder=level - model_level)
+    return result(ok, failure, level, remainder=level - model_level, next_shape=next_shape)
+
+
+def _shape_outputs(k, anchor, step):
+    """The diagnostics row and the certificate of a shape-optimised step that found its next shape."""
+    checked, rounds = step.solution, step.rounds
+    solution, sample_set, sdp = checked.solution, rounds.sample_set, rounds.program
+    model_level = step.ratio - step.remainder
+    record = empty_record()
+    record.update(status=solution.status, checked=bool(step.ok), beta=1.0, residual_max=checked.residual_max,
+                  residual_bound=checked.bound, remainder=step.remainder,
+                  remainder_share=1.0 - model_level / step.ratio, injective=step.injective,
+                  variety="ball" if step.variety.interior else "boundary", samples=sample_set.samples.shape[0],
+                  rows=sdp.rank, gram_size=sdp.gram_size, solve_time=rounds.solve_time, sdp_solves=rounds.solves,
+                  rounds=rounds.rounds, condition=float(np.linalg.cond(step.next_shape)))
+    certificate = StepCertificate(
+        knot=k, level_from=1.0, level_to=step.ratio, beta=1.0, residual_bound=checked.bound,
+        remainder=step.remainder, gram=solution.gram, basis=sample_set.basis, variety=sample_set.dims,
+        interior=step.variety.interior, injective=step.injective, sample_digest=sample_set.digest,
+        residual_monomials=sample_set.fit_exponents, samples=sample_set.samples.shape[0], rows=sdp.rank,
+        status=solution.status, solve_time=rounds.solve_time, rounds=rounds.rounds, shape=solution.shape,
+        anchor=anchor)
+    return record, certificate
