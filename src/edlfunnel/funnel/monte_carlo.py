@@ -43,7 +43,7 @@ import numpy as np
 from .._checks import random_start
 from ..progress import progress_bar
 from ..trajectory import closed_loop_step
-from ..sampled.ipm import single_blas_thread
+from .._threads import single_blas_thread
 from .options import MonteCarloOptions, with_overrides
 from .result import Funnel, empty_record
 

@@ -65,7 +65,7 @@ from ..progress import progress_bar
 from ..sampled.certificate import SampledVariety, SampleSet, SpanningError, StepCertifier
 from .claims import describe_claim, expected_claim, seal
 from .disturbances import paper_disturbance_samples
-from ..sampled.ipm import single_blas_thread
+from .._threads import single_blas_thread
 from .linear import linear_stage_ratios
 from .options import SamplingSOSOptions, with_overrides
 from .result import CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure

@@ -26,7 +26,7 @@ import traceback
 
 import numpy as np
 
-from ..sampled.ipm import single_blas_thread
+from .._threads import single_blas_thread
 
 __all__ = ["ModelWorker", "default_workers"]
 

@@ -28,7 +28,6 @@ factor of H. The rows must be independent (select them with :func:`~.sdp.indepen
 
 from __future__ import annotations
 
-import functools
 import time
 
 import numpy as np
@@ -37,9 +36,10 @@ from dataclasses import dataclass
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from scipy.linalg.blas import dsyrk as _syrk
 
+from .._threads import single_blas_thread
 from .sdp import GramSolution, independent_rows
 
-__all__ = ["RankOneSDP", "MaxDetSDP", "ShapeSolution", "single_blas_thread"]
+__all__ = ["RankOneSDP", "MaxDetSDP", "ShapeSolution"]
 
 #: A solve that stops short of ``tol`` (stalled, iteration limit, lost definiteness) still
 #: hands back its best iterate when that iterate's error is within this factor of ``tol``;
@@ -87,25 +87,6 @@ def _max_step(factors, dM):
 
 def _sym(M):
     return 0.5 * (M + M.T)
-
-
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
-def single_blas_thread():
-    """A context in which the BLAS thread pools run one thread.
-
-    The kernels of a funnel are a few hundred wide, where extra BLAS threads only contend
-    (measured on a 2-core machine: the entry funnel 21x slower with OpenBLAS's default
-    threads than with one). The loaded libraries are found once per process: a fresh
-    ``threadpool_limits`` scans them again on every call, which cost 10 ms per SDP, a
-    third of a Dubins step.
-    """
-    return _blas_controller().limit(limits=1, user_api="blas")
 
 
 class RankOneSDP:
