@@ -603,25 +603,6 @@ class Funnel:
         frame.insert(3, "log_volume", self.log_volume())
         return frame
 
-    def plot(self, ax=None, **kwargs):
-        """Plot ρ versus time; see :func:`edlfunnel.plotting.plot_rho`.
-
-        Parameters
-        ----------
-        ax : matplotlib Axes, optional
-            Axes to draw on (default: a new figure).
-        **kwargs
-            Passed on to :func:`~edlfunnel.plotting.plot_rho` (``labels``, ``log``,
-            ``time_scale``, ``time_label``).
-
-        Returns
-        -------
-        fig, ax
-        """
-        from ..plotting import plot_rho
-
-        return plot_rho([self], ax=ax, **kwargs)
-
     def __repr__(self):
         return (f"Funnel(method={self.method!r}, knots={self.n_knots}, guarantee={self.guarantee!r}, "
                 f"certified={self.certified}, slices={self.slice_meaning!r}, disturbance={self.disturbance_model!r}, "
