@@ -18,81 +18,54 @@ sos-sdp), :func:`region_of_attraction` is the time-invariant special case of a f
 (with its brute-force checks in :mod:`edlfunnel.roa`), and
 :mod:`edlfunnel.bench` measures the solvers (``python -m edlfunnel.bench``; not imported
 by ``import edlfunnel``, nor is matplotlib until :mod:`edlfunnel.plotting` is used).
+
+Every name below, and every submodule (:mod:`edlfunnel.plotting`, :mod:`edlfunnel.sweep`,
+:mod:`edlfunnel.sampled`, ...), is imported on first access (a module ``__getattr__``,
+PEP 562), so ``import edlfunnel`` loads none of sympy, pandas, scipy or matplotlib, and
+``from edlfunnel import *`` leaves matplotlib out.
 """
 
-from . import funnel, models, roa, sampled, scenarios, sos, trajopt
-from .ellipsoids import Ellipsoid
-from .funnel import (
-    CertificateError,
-    Funnel,
-    FunnelProblem,
-    MonteCarloOptions,
-    MultiplierSOSOptions,
-    SamplingSOSOptions,
-    compute_funnel,
-    falsify,
-    linear_ellipsoid,
-    monte_carlo,
-    multiplier_sos,
-    sampling_sos,
-    verify,
-)
-from .lqr import TVLQRResult, tvlqr
-from .polynomials import PolynomialMap, evaluate_basis, monomial_exponents
-from .roa import RegionOfAttraction, region_of_attraction
-from .sos import GramCertificate, sos_gram
-from .systems import System
-from .trajectory import Trajectory, rollout, simulate_closed_loop
-from .trajopt import ConvergenceReport, PathConstraint, TrajOptOptions, TrajOptProblem, TrajOptResult, solve_trajopt
+#: Where each public name is defined, by the module it is imported from on first access.
+_EXPORTS = {
+    ".systems": ("System",),
+    ".trajectory": ("Trajectory", "rollout", "simulate_closed_loop"),
+    ".ellipsoids": ("Ellipsoid",),
+    ".lqr": ("tvlqr", "TVLQRResult"),
+    ".polynomials": ("PolynomialMap", "evaluate_basis", "monomial_exponents"),
+    ".funnel": ("FunnelProblem", "Funnel", "CertificateError", "SamplingSOSOptions", "MultiplierSOSOptions",
+                "MonteCarloOptions", "compute_funnel", "sampling_sos", "multiplier_sos", "monte_carlo",
+                "linear_ellipsoid", "verify", "falsify"),
+    ".roa": ("region_of_attraction", "RegionOfAttraction"),
+    ".sos": ("sos_gram", "GramCertificate"),
+    ".trajopt": ("solve_trajopt", "TrajOptProblem", "TrajOptOptions", "TrajOptResult", "PathConstraint",
+                 "ConvergenceReport"),
+}
+_ORIGIN = {name: module for module, names in _EXPORTS.items() for name in names}
 
-__all__ = [
-    "System",
-    "Trajectory",
-    "rollout",
-    "simulate_closed_loop",
-    "Ellipsoid",
-    "tvlqr",
-    "TVLQRResult",
-    "PolynomialMap",
-    "evaluate_basis",
-    "monomial_exponents",
-    "FunnelProblem",
-    "Funnel",
-    "CertificateError",
-    "SamplingSOSOptions",
-    "MultiplierSOSOptions",
-    "MonteCarloOptions",
-    "compute_funnel",
-    "sampling_sos",
-    "multiplier_sos",
-    "monte_carlo",
-    "linear_ellipsoid",
-    "verify",
-    "falsify",
-    "region_of_attraction",
-    "RegionOfAttraction",
-    "sos_gram",
-    "GramCertificate",
-    "solve_trajopt",
-    "TrajOptProblem",
-    "TrajOptOptions",
-    "TrajOptResult",
-    "PathConstraint",
-    "ConvergenceReport",
-    "funnel",
-    "models",
-    "plotting",
-    "roa",
-    "scenarios",
-    "sos",
-    "trajopt",
-]
+# plotting is an attribute like every public submodule, but not in __all__: `import *`
+# would load matplotlib for it.
+__all__ = [*_ORIGIN, "funnel", "models", "roa", "sampled", "scenarios", "sos", "sweep", "trajopt"]
 
 
 def __getattr__(name):
-    # plotting (matplotlib) and bench load on first use, so `import edlfunnel` stays light.
-    if name in ("plotting", "bench"):
-        import importlib
+    import importlib
 
-        return importlib.import_module(f".{name}", __name__)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name in _ORIGIN:
+        value = getattr(importlib.import_module(_ORIGIN[name], __name__), name)
+    elif name in _submodules():
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # the next access is a plain lookup
+    return value
+
+
+def __dir__():
+    return sorted({*globals(), *_ORIGIN, *_submodules()})
+
+
+def _submodules():
+    """The public submodules (no leading underscore), found on disk without importing them."""
+    import pkgutil
+
+    return {info.name for info in pkgutil.iter_modules(__path__) if not info.name.startswith("_")}
