@@ -83,7 +83,7 @@ from ..taylor_models import (ErrorSymbols, ModelVector, TaylorModel, ball_groups
                              linear_image_bound, model_space)
 from ..trajectory import rk4_step, tracking_rk4_step
 
-__all__ = ["PaperStage", "DiscreteStage", "StepModel", "build_stages", "evaluate_step_models", "step_model_batch",
+__all__ = ["PaperStage", "DiscreteStage", "StepModel", "StepModelCache", "build_stages", "evaluate_step_models", "step_model_batch",
            "batch_step_models", "install_step_models", "iterate_step_models", "linear_step_maps",
            "step_taylor_models", "reference_defects", "reference_defect", "weighted_norm_bound",
            "REFERENCE_DEFECT_RTOL"]
@@ -471,6 +471,45 @@ PREDICTION_WINDOW = 12
 REMAINDER_EXTRA_DEGREES = 3
 
 
+class StepModelCache:
+    """The Taylor model of one discrete step: its last evaluation, and the models rescaled from it per level.
+
+    A model evaluated at level ρ_g serves every level ρ with ρ ≤ ρ_g ≤ :data:`REUSE_FACTOR` ρ
+    by rescaling (:class:`DiscreteStage`); a new evaluation (here, in a batch, or in the
+    worker process) replaces the last one and the models made from it.
+
+    Attributes
+    ----------
+    raw : tuple or None
+        (ρ_g, coefficients (n, T), generators (n, S), intervals (n,), exponents (T, n + p))
+        of the last evaluation.
+    evaluations : int
+        Evaluations installed so far.
+    """
+
+    def __init__(self):
+        self.raw, self.evaluations, self._models = None, 0, {}
+
+    def covers(self, rho):
+        """Whether the last evaluation can be rescaled to level ``rho``."""
+        return self.raw is not None and rho <= self.raw[0] <= REUSE_FACTOR * rho
+
+    def install(self, rho, coefficients, generators, intervals, exponents):
+        """Keep an evaluation at level ``rho``, dropping the models made from the previous one."""
+        self.raw = (float(rho), coefficients, generators, intervals, exponents)
+        self._models = {}
+        self.evaluations += 1
+
+    def model(self, rho):
+        """The model kept for level ``rho``, or None."""
+        return self._models.get(rho)
+
+    def keep(self, rho, model):
+        """Keep ``model`` for level ``rho`` and return it."""
+        self._models[rho] = model
+        return model
+
+
 class DiscreteStage(_WhitenedStage):
     """V_{k+1} after one Taylor-expanded RK4 step of the tracking closed loop (module docstring).
 
@@ -491,22 +530,25 @@ class DiscreteStage(_WhitenedStage):
         self.order, self.bounds_remainder, self.substeps = int(order), bool(remainder), int(substeps)
         self.degree = 2 * self.order
         self.next_chol = np.linalg.cholesky(self.P_next)
-        # (rho_g, coefficients (n, T_R), generators (n, S), intervals (n,), exponents) of the last evaluation
-        self._raw = None
-        self.evaluations = 0  # Taylor models of this step computed so far
-        self._models = {}
+        self.cache = StepModelCache()
+
+    @property
+    def evaluations(self):
+        """Taylor models of this step computed so far."""
+        return self.cache.evaluations
 
     def model(self, rho):
         """The :class:`StepModel` at level ρ_k = rho (cached per level)."""
         rho = float(rho)
-        if rho not in self._models:
-            if self._raw is None or not rho <= self._raw[0] <= REUSE_FACTOR * rho:
+        model = self.cache.model(rho)
+        if model is None:
+            if not self.cache.covers(rho):
                 evaluate_step_models([self], [rho])
-            self._models[rho] = self._rescaled(rho)
-        return self._models[rho]
+            model = self.cache.keep(rho, self._rescaled(rho, self.cache.raw))
+        return model
 
-    def _rescaled(self, rho):
-        rho_g, coefficients, generators, intervals, exponents = self._raw
+    def _rescaled(self, rho, raw):
+        rho_g, coefficients, generators, intervals, exponents = raw
         s = math.sqrt(rho / rho_g)
         whitened = (self.next_chol.T @ coefficients) * s ** exponents[:, : self.n].sum(axis=1)  # z = s z_g
         interval = math.nan
@@ -592,9 +634,7 @@ def install_step_models(stages, rhos, result):
     """Give every stage its part of a batch's result (:func:`batch_step_models`), computed at ``rhos``."""
     coefficients, generators, intervals, exponents = result
     for b, stage in enumerate(stages):
-        stage._raw = (float(rhos[b]), coefficients[b], generators[b], intervals[b], exponents)
-        stage._models = {}
-        stage.evaluations += 1
+        stage.cache.install(rhos[b], coefficients[b], generators[b], intervals[b], exponents)
 
 
 def linear_step_maps(problem, whiten_disturbance=False):
