@@ -171,7 +171,7 @@ def test_the_bounds_figure_draws_each_table_about_the_first_nominal(entry_funnel
     import matplotlib
 
     matplotlib.use("Agg")
-    from edlfunnel.plotting import plot_entry_bounds
+    from edlfunnel.entry_plotting import plot_entry_bounds
 
     bounds = entry_bounds(entry_funnel, loads=False)
     wider = bounds.assign(lower=bounds.nominal - 2 * (bounds.nominal - bounds.lower),
@@ -193,7 +193,7 @@ def test_the_bounds_figure_takes_one_table_or_several(entry_funnel):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from edlfunnel.plotting import plot_entry_bounds
+    from edlfunnel.entry_plotting import plot_entry_bounds
 
     bounds = entry_bounds(entry_funnel, loads=False)
     for tables in (bounds, [bounds, bounds]):
