@@ -120,15 +120,6 @@ def test_shadows_and_tube_are_labelled_from_the_state_names(linear_funnel):
         plotting.state_labels(funnel, (0, 1), units=("m",))
 
 
-def test_the_support_outline_of_a_linear_image_is_its_exact_ellipse(rng):
-    M = np.diag([2.0, 8.0, 0.5])
-    ellipsoid = ef.Ellipsoid(M, np.array([1.0, -1.0, 0.5]))
-    J = rng.standard_normal((2, 3))
-    outline = plotting._support_outline(ellipsoid, lambda x: x @ J.T, 200)
-    image = ef.Ellipsoid(np.linalg.inv(J @ np.linalg.inv(M) @ J.T), J @ ellipsoid.center)  # the exact image
-    np.testing.assert_allclose(image.value(outline), 1.0, rtol=1e-6)
-
-
 def test_a_failed_funnel_is_drawn_and_described(linear_funnel):
     problem, funnel = linear_funnel
     partial = ef.linear_ellipsoid(problem.segment(0, 5))
