@@ -59,7 +59,7 @@ LAYERS = (
     ("solvers", ("edlfunnel.funnel", "edlfunnel.trajopt")),
     ("special cases", ("edlfunnel.sos", "edlfunnel.roa")),
     ("scenarios", ("edlfunnel.scenarios",)),
-    ("applications", ("edlfunnel.plotting", "edlfunnel.sweep", "edlfunnel.bench")),
+    ("applications", ("edlfunnel.plotting", "edlfunnel.entry_plotting", "edlfunnel.sweep", "edlfunnel.bench")),
 )
 
 #: What ``import edlfunnel`` may take, best of three fresh interpreters (the project's goal).
