@@ -12,15 +12,20 @@ The docstring is parsed here rather than with numpydoc, which the project does n
 depend on; the parser reads only section headers and the entry lines under them.
 """
 
+import ast
 import dataclasses
 import importlib
 import inspect
+import json
+import pathlib
 import re
+import types
 
 import pytest
 
-#: Every public module; ``plotting`` and ``bench`` are imported lazily by ``edlfunnel``,
-#: so they are imported explicitly here.
+#: Every public module, and every module a notebook imports or reaches by attribute
+#: (:func:`notebook_modules` checks that none is missing); ``plotting`` and ``bench`` are
+#: imported lazily by ``edlfunnel``, so they are imported explicitly here.
 MODULES = [
     "edlfunnel",
     "edlfunnel.funnel",
@@ -39,7 +44,40 @@ MODULES = [
     "edlfunnel.sweep",
     "edlfunnel.progress",
     "edlfunnel.bench",
+    "edlfunnel.sampled",
+    "edlfunnel.funnel.stage",
+    "edlfunnel.funnel.disturbances",
+    "edlfunnel.funnel.diagnostics",
 ]
+
+#: Public classes whose constructor cannot be inspected (an ``__init__`` from outside the
+#: package, not a dataclass), each with the reason it needs no Parameters section. Any
+#: other such class fails the test by name. There are none.
+UNINSPECTABLE = {}
+
+#: Known documentation gaps (bugs in src/, found when the notebooks' modules were added):
+#: public callable -> its undocumented parameters. Each is a strict xfail, so documenting
+#: the parameters makes it pass and the entry must then be removed.
+KNOWN_GAPS = {
+    "edlfunnel.funnel.disturbances.paper_disturbance_samples": ['starts_per_point', 'max_iter', 'tol'],
+    "edlfunnel.funnel.stage.DiscreteStage.level": ['model_bound', 'rho'],
+    "edlfunnel.funnel.stage.DiscreteStage.model": ['rho'],
+    "edlfunnel.funnel.stage.DiscreteStage.physical": ['z', 'v', 'rho'],
+    "edlfunnel.funnel.stage.DiscreteStage.values": ['z', 'v', 'rho'],
+    "edlfunnel.funnel.stage.PaperStage.disturbance_gradient": ['z', 'v', 'rho'],
+    "edlfunnel.funnel.stage.PaperStage.physical": ['z', 'v', 'rho'],
+    "edlfunnel.funnel.stage.PaperStage.values": ['z', 'v', 'rho'],
+    "edlfunnel.funnel.stage.StepModel": ['whitened', 'exponents', 'n', 'order', 'interval'],
+    "edlfunnel.funnel.stage.StepModel.certified_form": ['z', 'v'],
+    "edlfunnel.funnel.stage.StepModel.parts": ['z', 'v', 'top'],
+    "edlfunnel.funnel.stage.batch_step_models": ['problem', 'knots', 'transform', 'order', 'remainders', 'substeps'],
+    "edlfunnel.funnel.stage.install_step_models": ['stages', 'rhos', 'result'],
+    "edlfunnel.funnel.stage.iterate_step_models": ['problem', 'knots', 'transform', 'order', 'remainders', 'substeps', 'symbolic'],
+    "edlfunnel.funnel.stage.reference_defect": ['problem', 'k'],
+    "edlfunnel.funnel.stage.reference_defects": ['problem'],
+}
+
+NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 
 #: Callables exempt from the check, each with its reason. Only deprecated aliases belong
 #: here (an alias documents itself by pointing at the name it stands for); there are none.
@@ -119,6 +157,61 @@ def public_callables():
     return sorted((key, obj, kind) for key, (obj, kind) in seen.items())
 
 
+def _modules_of_chain(root, names):
+    """The modules met walking ``root.names[0].names[1]…`` by attribute (stops at the first non-module)."""
+    found, obj, dotted = [], importlib.import_module(root), root
+    for name in names:
+        obj = getattr(obj, name, None)
+        if not isinstance(obj, types.ModuleType):
+            break
+        dotted = f"{dotted}.{name}"
+        found.append(dotted)
+    return found
+
+
+def _attribute_chain(node):
+    """(base name, [attr, attr, …]) of an ``a.b.c`` expression, or None."""
+    names = []
+    while isinstance(node, ast.Attribute):
+        names.append(node.attr)
+        node = node.value
+    return (node.id, names[::-1]) if isinstance(node, ast.Name) else None
+
+
+def code_modules(source):
+    """Every edlfunnel module a piece of code imports, or reaches as ``alias.module.…`` of an imported one."""
+    tree = ast.parse(source)
+    aliases, found = {}, set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for item in node.names:
+                if item.name.split(".")[0] == "edlfunnel":
+                    found.add(item.name)
+                    aliases[item.asname or item.name.split(".")[0]] = item.asname and item.name or "edlfunnel"
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "edlfunnel":
+            found.add(node.module)
+            for item in node.names:
+                found.update(_modules_of_chain(node.module, [item.name]))
+                if f"{node.module}.{item.name}" in found:
+                    aliases[item.asname or item.name] = f"{node.module}.{item.name}"
+    for node in ast.walk(tree):
+        chain = _attribute_chain(node) if isinstance(node, ast.Attribute) else None
+        if chain and chain[0] in aliases:
+            found.update(_modules_of_chain(aliases[chain[0]], chain[1]))
+    return found
+
+
+def notebook_modules():
+    """{module: [notebooks]} for every edlfunnel module the notebooks' code cells use."""
+    used = {}
+    for path in sorted(NOTEBOOKS.glob("*.ipynb")):
+        # One program per notebook: the imports cell names the aliases the later cells use.
+        cells = json.loads(path.read_text())["cells"]
+        for module in code_modules("\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")):
+            used.setdefault(module, set()).add(path.name)
+    return used
+
+
 def class_contract(klass):
     """The signature, the listed parameters and the listed attributes of a class.
 
@@ -145,6 +238,28 @@ def test_the_walk_finds_the_public_api():
     for expected in ("sampling_sos", "Funnel", "falsify", "solve_trajopt", "plot_rho", "tvlqr"):
         assert expected in names
     assert len(CALLABLES) > 100
+
+
+def test_every_module_a_notebook_uses_is_checked():
+    used = notebook_modules()
+    # The walk reads the notebooks: these are used there today (by import or by attribute).
+    assert {"edlfunnel", "edlfunnel.funnel", "edlfunnel.funnel.stage", "edlfunnel.funnel.disturbances",
+            "edlfunnel.plotting", "edlfunnel.sampled"} <= set(used)
+    missing = {module: sorted(books) for module, books in used.items() if module not in MODULES}
+    assert not missing, f"modules used by notebooks but not checked here (add them to MODULES): {missing}"
+
+
+def test_the_module_walk_finds_imports_and_attribute_chains():
+    found = code_modules("import edlfunnel as ef\n"
+                         "from edlfunnel.funnel.stage import PaperStage\n"
+                         "from edlfunnel import plotting\n"
+                         "x = ef.funnel.disturbances.paper_disturbance_samples\n"
+                         "y = ef.scenarios.dubins(n_knots=3)\n"
+                         "z = plotting.plot_rho\n"
+                         "w = ef.sampling_sos\n")
+    assert found == {"edlfunnel", "edlfunnel.funnel", "edlfunnel.funnel.stage", "edlfunnel.funnel.disturbances",
+                     "edlfunnel.scenarios", "edlfunnel.plotting"}
+    assert code_modules("import numpy as np\nnp.linalg.norm") == set()
 
 
 def test_the_parser_reads_numpydoc_entries():
@@ -174,15 +289,48 @@ def test_the_parser_reads_numpydoc_entries():
     assert set(found["Parameters"]) - set(names) == {"y"}
 
 
-@pytest.mark.parametrize("key, obj, kind", CALLABLES, ids=[key for key, _, _ in CALLABLES])
+def _cases():
+    for key, obj, kind in CALLABLES:
+        marks = ()
+        if key in KNOWN_GAPS:
+            marks = pytest.mark.xfail(strict=True, reason=f"bug: {key} does not document its parameters "
+                                                          f"{KNOWN_GAPS[key]} (numpydoc Parameters section)")
+        yield pytest.param(key, obj, kind, id=key, marks=marks)
+
+
+def test_known_gaps_are_public_callables():
+    keys = {key for key, _, _ in CALLABLES}
+    assert set(KNOWN_GAPS) <= keys, sorted(set(KNOWN_GAPS) - keys)
+
+
+@pytest.mark.parametrize("key, obj, kind", list(_cases()))
 def test_every_parameter_is_documented_and_every_documented_one_exists(key, obj, kind):
     if key in EXEMPT:
         pytest.skip(EXEMPT[key])
+    check_documented(key, obj, kind)
+
+
+def test_a_class_that_cannot_be_inspected_fails_by_name():
+    class Opaque(RuntimeError):
+        """An exception whose constructor is RuntimeError's: nothing to compare a docstring with."""
+
+    Opaque.__module__ = "edlfunnel.example"
+    assert class_contract(Opaque) is None
+    with pytest.raises(pytest.fail.Exception, match=r"edlfunnel\.example\.Opaque: its constructor cannot be inspected"):
+        check_documented("edlfunnel.example.Opaque", Opaque, "class")
+
+
+def check_documented(key, obj, kind):
+    """Fail, naming ``key``, unless every parameter of ``obj`` is documented and every documented one exists."""
     attributes, allowed = [], set()
     if kind == "class":
         contract = class_contract(obj)
         if contract is None:
-            return
+            if key in UNINSPECTABLE:
+                pytest.skip(UNINSPECTABLE[key])
+            pytest.fail(f"{key}: its constructor cannot be inspected (an __init__ from outside edlfunnel, not a "
+                        "dataclass): document it in the package's own __init__, or list it in UNINSPECTABLE "
+                        "with the reason")
         signature, listed, attributes = contract
         if dataclasses.is_dataclass(obj):
             # A dataclass may list every field, including those not passed to __init__.
