@@ -127,18 +127,86 @@ def test_results_are_deterministic_and_the_seed_record_repeats_them():
     np.testing.assert_array_equal(fresh.rho, sampling_sos(problem, seed=fresh.seed).rho)
 
 
-def test_every_method_returns_the_same_contract():
+@pytest.mark.parametrize("method, options, guarantee, certified, says", [
+    ("sampling_sos", {}, "exact step", True, "10 steps certified for the exact RK4 step"),
+    ("sampling_sos", dict(remainder=False), "Taylor model", False, "10 steps certified for the order-3 Taylor model only"),
+    ("sampling_sos", dict(stage="paper"), "first-order condition", False,
+     "10 steps certified for the paper's first-order condition only"),
+    # Below λ_max(P_1, M_1) the steps still bound the exact step, but S_1 sticks out of F_1.
+    ("sampling_sos", dict(initial_level=0.05), "exact step", False, "the initial set is not inside the first slice"),
+    ("sampling_sos", dict(shapes="optimized"), "exact step", True, "10 shape-optimised steps certified for the exact"),
+    ("sampling_sos", dict(shapes="optimized", remainder=False), "Taylor model", False,
+     "certified for the order-4 Taylor model only"),
+    ("sampling_sos", dict(order=2), "exact step", True, "10 steps certified for the exact RK4 step"),
+    ("multiplier_sos", {}, "first-order condition", False, "10 steps certified for the paper's first-order condition"),
+    ("monte_carlo", dict(n_samples=50), "none", False, "envelope of 50 simulated trajectories"),
+    ("linear_ellipsoid", {}, "none", False, "through the closed-loop linearisation"),
+])
+def test_each_method_and_option_makes_its_own_claim(method, options, guarantee, certified, says):
+    # The guarantee is the one of its method and options (result.GUARANTEES), not any of them.
     problem = dubins(n_knots=11)
-    funnels = [sampling_sos(problem), ef.multiplier_sos(problem), monte_carlo(problem, n_samples=50),
-               linear_ellipsoid(problem), ef.compute_funnel(problem, "sampling_sos", order=2)]
-    for funnel in funnels:
-        assert list(funnel.diagnostics.columns) == list(DIAGNOSTIC_COLUMNS)
-        assert len(funnel.diagnostics) == problem.n_knots
-        assert funnel.success and isinstance(funnel.message, str) and funnel.message
-        assert funnel.timing["total"] > 0 and funnel.problem is problem
-        assert funnel.guarantee in ef.funnel.GUARANTEES
-    assert [f.certified for f in funnels] == [True, False, False, False, True]
-    assert len(funnels[0].certificates) == problem.n_knots - 1 and not funnels[2].certificates
+    funnel = ef.compute_funnel(problem, method, **options)
+    assert (funnel.method, funnel.guarantee, funnel.certified, funnel.success) == (method, guarantee, certified, True)
+    assert says in funnel.message, funnel.message
+    assert funnel.timing["total"] > 0 and funnel.problem is problem
+    sos = method in ("sampling_sos", "multiplier_sos")
+    assert len(funnel.certificates) == (problem.n_knots - 1 if sos else 0)
+    if certified:
+        # The initial set lies in the first slice: M_1 − P_0 / ρ_0 ⪰ 0 (up to round-off).
+        M = problem.initial_set.matrix
+        assert np.linalg.eigvalsh(M - funnel.P[0] / funnel.rho[0])[0] >= -1e-12 * np.linalg.norm(M, 2)
+    elif guarantee == "exact step":
+        assert problem.initial_rho() > funnel.rho[0]
+
+
+def _log_volume_from_axes(funnel):
+    """log vol(F_k) / vol(unit ball) as the sum of the log semi-axes √(2ρ_k / λ_i(P_k))."""
+    return np.array([np.sum(np.log(np.sqrt(2 * rho / np.linalg.eigvalsh(P)))) for rho, P in zip(funnel.rho, funnel.P)])
+
+
+@pytest.mark.parametrize("method, options", [
+    ("sampling_sos", {}), ("sampling_sos", dict(stage="paper")), ("sampling_sos", dict(shapes="optimized")),
+    ("multiplier_sos", {}), ("monte_carlo", dict(n_samples=200, seed=1)), ("linear_ellipsoid", {}),
+])
+def test_diagnostics_agree_with_quantities_recomputed_from_the_funnel(method, options):
+    problem = dubins(n_knots=11)
+    funnel = ef.compute_funnel(problem, method, **options)
+    frame = funnel.to_frame()
+    assert list(frame.columns) == list(DIAGNOSTIC_COLUMNS)[:3] + ["log_volume"] + list(DIAGNOSTIC_COLUMNS)[3:]
+    np.testing.assert_array_equal(frame["knot"], np.arange(11))
+    np.testing.assert_array_equal(frame["rho"], funnel.rho)
+    np.testing.assert_allclose(frame["log_volume"], _log_volume_from_axes(funnel), rtol=1e-12, atol=1e-12)
+    steps = frame.iloc[1:]
+    ratio = funnel.rho[1:] / funnel.rho[:-1]
+    if method == "sampling_sos" and options.get("shapes") == "optimized":
+        # Level-1 shapes S_k with ρ_k = det(S_k)^(-1/n) and P_k = ρ_k S_k: det P_k = 1.
+        np.testing.assert_allclose(np.linalg.det(funnel.P), 1.0, rtol=1e-10)
+        assert (steps["beta"] == 1.0).all()
+        model = 1.0 + steps["residual_bound"]
+        # (remainder_share is 1 − model / level: its subtraction costs digits.)
+        np.testing.assert_allclose(steps["remainder_share"], steps["remainder"] / (model + steps["remainder"]),
+                                   rtol=1e-9)
+    elif method in ("sampling_sos", "multiplier_sos"):
+        # ρ_{k+1} = (β_k + its rounding) ρ_k, plus the remainder's share on the exact step.
+        remainder = steps["remainder"].fillna(0.0).to_numpy()
+        rounded = steps["beta"] + steps["residual_bound"]
+        np.testing.assert_allclose(funnel.rho[1:], rounded * funnel.rho[:-1] + remainder, rtol=1e-12)
+        if options.get("stage") != "paper" and method == "sampling_sos":
+            assert (remainder > 0).all()
+            np.testing.assert_allclose(steps["remainder_share"], remainder / funnel.rho[1:], rtol=1e-9)
+        else:
+            np.testing.assert_allclose(ratio, rounded, rtol=1e-12)
+    if method in ("sampling_sos", "multiplier_sos"):
+        assert steps["checked"].all() and (steps["residual_max"] <= 1e-6).all()
+        assert (steps["residual_bound"] >= 0).all() and (steps["rows"] <= steps["samples"].fillna(np.inf)).all()
+    if method == "sampling_sos":
+        eigenvalues = np.linalg.eigvalsh(problem.P if options.get("shapes") != "optimized" else funnel.P)
+        np.testing.assert_allclose(frame["condition"], eigenvalues[:, -1] / eigenvalues[:, 0], rtol=1e-8)
+    if method == "monte_carlo":
+        values = np.array([funnel.value(k, funnel.trajectories[k]) for k in range(11)])
+        np.testing.assert_allclose(frame["rho"], values.max(axis=1), rtol=1e-14)
+        np.testing.assert_array_equal(frame["argmax_sample"], values.argmax(axis=1))
+        assert (frame["samples"] == 200).all()
 
 
 def _assert_read_only(array, name):
