@@ -87,18 +87,36 @@ def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
     assert failure.value.knot is not None and 5 <= failure.value.knot < nonlinear_in_w.n_knots - 1
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_paper_route_fails_as_a_certificate_error_whatever_the_seed(nonlinear_in_w, seed):
-    # Each draw of the paper's sampled variety has its own Newton roots, so the check
-    # samples may not span the residual's monomials (seed 2 at step 6 once raised a bare
-    # ValueError): the step must fail as a CertificateError naming its knot.
-    try:
-        funnel = ef.sampling_sos(nonlinear_in_w, stage="paper", disturbance_sampling="paper", seed=seed)
-    except ef.CertificateError as error:
-        assert error.knot is not None and 0 <= error.knot < nonlinear_in_w.n_knots - 1
-        assert f"step {error.knot} -> {error.knot + 1}" in str(error)
-    else:
-        assert funnel.success and not funnel.certified and funnel.diagnostics["checked"].all()
+@pytest.mark.parametrize("seed", [2, 3])
+def test_paper_route_refuses_the_step_whose_check_samples_cannot_span_the_residual(nonlinear_in_w, seed):
+    # Each draw of the paper's sampled variety has its own Newton roots. With seeds 2 and 3
+    # steps 0 and 1 find no critical disturbance inside W (the variety is S^1 x ∂W), step 2
+    # finds some, and its fresh samples then do not span the residual's 25 monomials of
+    # degree 4: no bound at all, so the step raises (seed 2 at step 6 once raised a bare
+    # ValueError) naming its knot, and on_failure="flag" cannot keep a level for it either.
+    options = dict(stage="paper", disturbance_sampling="paper", seed=seed)
+    message = r"^step 2 -> 3: the fresh samples cannot check the residual: 25 monomials are not independent"
+    for on_failure in ("raise", "flag"):
+        with pytest.raises(ef.CertificateError, match=message) as failure:
+            ef.sampling_sos(nonlinear_in_w, on_failure=on_failure, **options)
+        assert failure.value.knot == 2
+    done = failure.value.funnel
+    assert done.n_knots == 3 and done.success and done.guarantee == "first-order condition"
+    roots = done.diagnostics["roots_inside"]
+    assert roots.iloc[1] == 0 and roots.iloc[2] > 0
+    # The steps before it are those of a run that stops there (the same draws, in order).
+    np.testing.assert_array_equal(done.rho, ef.sampling_sos(nonlinear_in_w.segment(0, 3), **options).rho)
+
+
+@pytest.mark.slow  # 6-8 s: 20 steps of Newton root finding
+def test_paper_route_certifies_every_step_with_seed_1(nonlinear_in_w):
+    # With seed 1 every step's draw spans its residual and passes its check, on the full horizon.
+    funnel = ef.sampling_sos(nonlinear_in_w, stage="paper", disturbance_sampling="paper", seed=1)
+    assert funnel.success and funnel.guarantee == "first-order condition" and not funnel.certified
+    assert funnel.diagnostics["checked"].iloc[1:].all() and (funnel.diagnostics["roots_inside"].iloc[1:] >= 0).all()
+    # What it certifies holds: no point of a slice breaks the Taylor model's stage condition.
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=8, pool=200)
+    assert verdict.max_margin <= 1e-9
 
 
 def test_lifted_and_paper_disturbance_sampling_agree_for_additive_wind():
