@@ -1,6 +1,7 @@
 """Monte Carlo in chunks: layout-independent seeds, merging, Dask clusters and lost workers."""
 
 import dataclasses
+import importlib
 import os
 import signal
 import threading
@@ -14,6 +15,9 @@ import edlfunnel as ef
 from edlfunnel.funnel.monte_carlo import BLOCK_SIZE, TRAJECTORY_LIMIT, monte_carlo
 
 distributed = pytest.importorskip("distributed")
+
+#: The module itself (``edlfunnel.funnel.monte_carlo`` is the function of that name).
+mc_module = importlib.import_module("edlfunnel.funnel.monte_carlo")
 
 
 def local_cluster():
@@ -89,14 +93,27 @@ def test_a_generator_seed_is_recorded_and_advanced(problem):
     assert second.seed != first.seed and not np.array_equal(second.rho, first.rho)
 
 
-def test_keeping_too_many_trajectories_is_refused_before_any_work(problem):
-    too_many = TRAJECTORY_LIMIT // (11 * 3 * 8) + 1
-    with pytest.raises(ValueError, match="keep_trajectories"):
-        monte_carlo(problem, n_samples=too_many)
-    start = time.perf_counter()
-    with pytest.raises(ValueError, match="keep_trajectories=False"):
+def test_keeping_too_many_trajectories_is_refused_before_any_work(problem, monkeypatch):
+    # "Before any work": the refusal comes before the first random draw of the run, which a
+    # run that is accepted reaches (and stops at, here).
+    class Started(Exception):
+        pass
+
+    def no_work(seed):
+        raise Started
+
+    monkeypatch.setattr(mc_module, "_root_sequence", no_work)
+    states = 11 * 3 * 8  # bytes kept per trajectory: 11 knots of 3 float64 states
+    largest = TRAJECTORY_LIMIT // states
+    with pytest.raises(Started):
+        monte_carlo(problem, n_samples=largest)  # exactly at the limit: accepted
+    with pytest.raises(ValueError, match=rf"would keep 11 x {largest + 1} x 3 float64 states"):
+        monte_carlo(problem, n_samples=largest + 1)
+    with pytest.raises(ValueError, match=r"11 x 1000000000 x 3 float64 states \(264\.0 GB, above the 2\.1 GB limit\): "
+                                         r"pass keep_trajectories=False"):
         monte_carlo(problem, n_samples=10**9)
-    assert time.perf_counter() - start < 1.0
+    with pytest.raises(Started):
+        monte_carlo(problem, n_samples=10**9, keep_trajectories=False)  # the levels alone need no memory
 
 
 def test_a_client_that_is_not_a_dask_client_is_refused(problem):
