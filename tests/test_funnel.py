@@ -372,3 +372,42 @@ def test_a_remainder_failure_names_the_order_and_what_to_try():
                                                r"shorter steps \(more knots\), shape-optimised slices .* or a higher "
                                                r"order \(order=3"):
         sampling_sos(dubins(wind=0.05))
+
+
+def test_a_step_above_max_level_is_flagged_at_its_step_and_the_others_keep_their_levels():
+    # max_level refuses a step whose certified level exceeds it, whatever its certificate:
+    # set between the highest level of the free run and the next highest, it refuses
+    # exactly the step to the highest level.
+    problem = dubins(n_knots=11, wind=0.02)
+    free = sampling_sos(problem)
+    assert free.certified
+    k = int(np.argmax(free.rho[1:]))  # step k -> k + 1 reaches the highest level
+    max_level = 0.5 * (free.rho[k + 1] + np.max(np.delete(free.rho[1:], k)))
+    assert 0 < k < problem.n_knots - 2  # a step with steps before and after it
+    flagged = sampling_sos(problem, max_level=max_level, on_failure="flag")
+    assert not flagged.success and not flagged.certified and flagged.guarantee == "exact step"
+    checked = flagged.diagnostics["checked"].to_numpy(dtype=bool)
+    assert np.flatnonzero(~checked).tolist() == [k + 1]  # the row of the knot step k certifies
+    assert (f"1 step(s) failed their check (first {k} -> {k + 1}: level {free.rho[k + 1]:.3g} exceeds max_level "
+            f"{max_level:g}); their levels are best effort") in flagged.message
+    assert not flagged.certificates[k].checked and all(c.checked for i, c in enumerate(flagged.certificates) if i != k)
+    # Its level is the certified one (only max_level refused it), so every level is the free run's.
+    np.testing.assert_array_equal(flagged.rho, free.rho)
+    # The default raises at the same step and hands back the steps before it, certified:
+    # those of a run that stops there.
+    with pytest.raises(CertificateError, match=rf"^step {k} -> {k + 1}: level .* exceeds max_level") as failure:
+        sampling_sos(problem, max_level=max_level)
+    assert failure.value.knot == k
+    done = failure.value.funnel
+    assert done.certified and done.n_knots == k + 1
+    np.testing.assert_array_equal(done.rho, free.rho[: k + 1])
+    np.testing.assert_array_equal(done.rho, sampling_sos(problem.segment(0, k + 1)).rho)
+
+
+def test_a_time_limit_stops_before_the_next_step_whatever_on_failure():
+    # time_limit is documented to raise, naming the step about to start, even with "flag".
+    problem = dubins(n_knots=6)
+    for on_failure in ("raise", "flag"):
+        with pytest.raises(CertificateError, match=r"^step 0 -> 1: the time limit of 1e-09 s was reached") as failure:
+            sampling_sos(problem, time_limit=1e-9, on_failure=on_failure)
+        assert failure.value.knot == 0 and failure.value.funnel is None
