@@ -95,3 +95,37 @@ def test_a_larger_multiplier_degree_gives_the_same_funnel():
     np.testing.assert_allclose(
         multiplier_sos(problem, multiplier_degree=4).rho, multiplier_sos(problem).rho, rtol=1e-5
     )
+
+
+def test_a_step_that_fails_its_identity_check_is_flagged_at_its_step():
+    # The coefficient identity's residual must be at most tol (relative to max(1, β)): set
+    # between the largest residual of a free run and the next largest, it fails exactly the
+    # step with the largest one.
+    from edlfunnel import CertificateError
+    from edlfunnel.scenarios import dubins
+
+    problem = dubins(n_knots=11)
+    free = multiplier_sos(problem)
+    steps = free.diagnostics.iloc[1:]
+    residuals = steps["residual_max"].to_numpy() / np.maximum(1.0, np.abs(steps["beta"].to_numpy()))
+    k = int(np.argmax(residuals))
+    tol = float(np.sqrt(residuals[k] * np.max(np.delete(residuals, k))))
+    flagged = multiplier_sos(problem, tol=tol, on_failure="flag")
+    assert not flagged.success and not flagged.certified and flagged.guarantee == "first-order condition"
+    frame = flagged.diagnostics
+    assert np.flatnonzero(~frame["checked"].to_numpy(dtype=bool)).tolist() == [k + 1]
+    assert f"1 step(s) failed their check: step {k} -> {k + 1}: multiplier certificate not verified" in flagged.message
+    # Before it, the free run's levels; at it, the solver's β without the margin that the
+    # unverified identity cannot justify.
+    np.testing.assert_array_equal(flagged.rho[: k + 1], free.rho[: k + 1])
+    assert flagged.rho[k + 1] == frame["beta"].iloc[k + 1] * flagged.rho[k]
+    np.testing.assert_allclose(free.rho[k + 1], (frame["beta"].iloc[k + 1] + frame["residual_bound"].iloc[k + 1])
+                               * free.rho[k], rtol=1e-12)
+    assert np.isnan(flagged.certificates[k].margin) and not flagged.certificates[k].checked
+    with pytest.raises(CertificateError, match=rf"^step {k} -> {k + 1}: multiplier certificate not verified") as failure:
+        multiplier_sos(problem, tol=tol)
+    assert failure.value.knot == k
+    done = failure.value.funnel
+    assert done.success and done.n_knots == k + 1
+    np.testing.assert_array_equal(done.rho, free.rho[: k + 1])
+    np.testing.assert_array_equal(done.rho, multiplier_sos(problem.segment(0, k + 1)).rho)

@@ -183,3 +183,31 @@ def test_a_remainder_failure_names_the_order_and_what_to_try():
                                                r"model describes the step; try .*shorter windows \(wrap_steps < 20\)"):
         ef.sampling_sos(problem, shapes="optimized")
     assert ef.sampling_sos(problem, shapes="optimized", wrap_steps=10).certified
+
+
+def test_a_step_that_fails_its_check_is_flagged_at_its_step():
+    # The fresh-sample check accepts a residual up to tol: set between the largest residual
+    # of a free run and the next largest (no re-solve: max_rounds=0), it fails exactly the
+    # step with the largest one, and the steps before it are unchanged.
+    problem = ef.scenarios.dubins(n_knots=11)
+    free = ef.sampling_sos(problem, shapes="optimized", max_rounds=0)
+    assert free.certified
+    residuals = free.diagnostics["residual_max"].to_numpy()[1:]
+    k = int(np.argmax(residuals))
+    tol = float(np.sqrt(residuals[k] * np.max(np.delete(residuals, k))))
+    flagged = ef.sampling_sos(problem, shapes="optimized", max_rounds=0, tol=tol, on_failure="flag")
+    assert not flagged.success and not flagged.certified and flagged.guarantee == "exact step"
+    assert np.flatnonzero(~flagged.diagnostics["checked"].to_numpy(dtype=bool)).tolist() == [k + 1]
+    assert (f"1 step(s) failed their check (first: step {k} -> {k + 1}: certificate not verified (status optimal, "
+            f"fresh-sample residual {residuals[k]:.3g} > tol {tol:g}") in flagged.message
+    assert flagged.diagnostics["residual_max"].iloc[k + 1] == residuals[k]
+    np.testing.assert_array_equal(flagged.rho[: k + 1], free.rho[: k + 1])
+    np.testing.assert_array_equal(flagged.P[: k + 1], free.P[: k + 1])
+    # The default raises at that step, and hands back the certified steps before it.
+    with pytest.raises(CertificateError, match=rf"^step {k} -> {k + 1}: certificate not verified") as failure:
+        ef.sampling_sos(problem, shapes="optimized", max_rounds=0, tol=tol)
+    assert failure.value.knot == k
+    done = failure.value.funnel
+    assert done.certified and done.n_knots == k + 1
+    np.testing.assert_array_equal(done.rho, free.rho[: k + 1])
+    np.testing.assert_array_equal(done.P, free.P[: k + 1])
