@@ -234,3 +234,61 @@ def test_options_are_validated():
         ef.sampling_sos(problem, stage="paper", remainder=True)
     with pytest.raises(ValueError, match="condition"):
         ef.falsify(problem, ef.sampling_sos(problem, stage="paper"), condition="energy")
+
+
+@pytest.fixture(scope="module")
+def backward_dubins():
+    problem = ef.scenarios.dubins(n_knots=11)
+    return problem, ef.sampling_sos(problem, direction="backward", goal=0.0144)
+
+
+def test_falsifier_checks_every_step_of_a_backward_funnel_and_finds_nothing(backward_dubins):
+    problem, backward = backward_dubins
+    assert backward.success and backward.guarantee == "exact step" and backward.options.direction == "backward"
+    verdict = ef.falsify(problem, backward, condition="flow")
+    assert verdict.frame["knot"].tolist() == list(range(10))  # every step k -> k + 1
+    np.testing.assert_array_equal(verdict.frame["rho_next"], backward.rho[1:])
+    assert not verdict.violated and verdict.max_margin <= 0.0
+    # The search is not idle: it comes within 0.2 % of every certified level.
+    assert verdict.frame["margin"].min() > -2e-3
+
+
+def test_falsifier_finds_the_one_shrunk_slice_of_a_backward_funnel(backward_dubins):
+    problem, backward = backward_dubins
+    honest = ef.falsify(problem, backward, condition="flow")
+    factor = np.ones(11)
+    factor[5] = 0.97  # slice 5 shrunk by 3 %: step 4 -> 5 now lands outside it
+    shrunk = dataclasses.replace(backward, rho=backward.rho * factor, certified=False, guarantee="none")
+    verdict = ef.falsify(problem, shrunk, condition="flow")
+    margins = verdict.frame["margin"].to_numpy()
+    assert verdict.violated and np.flatnonzero(margins > 0).tolist() == [4]
+    # Step 4's worst state is the same one (the search does not look at rho_5), now measured
+    # against the smaller level; step 5 starts from a smaller slice and keeps its room.
+    assert verdict.frame["worst"].iloc[4] == honest.frame["worst"].iloc[4]
+    np.testing.assert_allclose(margins[4], (1.0 + honest.frame["margin"].iloc[4]) / 0.97 - 1.0, rtol=1e-12)
+    assert margins[5] < honest.frame["margin"].iloc[5] <= 0.0
+    assert not ef.verify(shrunk).passed and ef.verify(backward).passed
+
+
+def test_backward_funnel_raises_at_its_first_step_when_no_level_checks_out():
+    # Too few samples (17 < the 25 of the Hilbert function) and no re-solve: the last step,
+    # the first one backward, passes its check at no level.
+    problem = ef.scenarios.dubins(n_knots=6)
+    with pytest.raises(ef.CertificateError, match=r"^step 4 -> 5: no level certified to reach rho_next = 0\.05 "
+                                                  r"\(certificate not verified \(status optimal, fresh-sample "
+                                                  r"residual .* > tol 1e-06, 17 samples\)\)") as failure:
+        ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0)
+    assert failure.value.knot == 4 and failure.value.funnel is None  # no step certified
+
+
+@pytest.mark.xfail(strict=True, reason="bug: direction='backward' ignores on_failure='flag': _largest_level raises "
+                                       "CertificateError('no level certified to reach rho_next') for a step that "
+                                       "passes its check at no level, so the documented best-effort funnel with "
+                                       "success=False is never returned (sampling_sos.py, _largest_level/_accept)")
+def test_backward_funnel_flags_a_step_that_never_checks_out():
+    problem = ef.scenarios.dubins(n_knots=6)
+    flagged = ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0,
+                              on_failure="flag")
+    assert not flagged.success and not flagged.certified
+    assert not flagged.diagnostics["checked"].iloc[4]  # backward, step 4 -> 5 is reported on row 4
+    assert "first 4 -> 5" in flagged.message
