@@ -87,18 +87,36 @@ def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
     assert failure.value.knot is not None and 5 <= failure.value.knot < nonlinear_in_w.n_knots - 1
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_paper_route_fails_as_a_certificate_error_whatever_the_seed(nonlinear_in_w, seed):
-    # Each draw of the paper's sampled variety has its own Newton roots, so the check
-    # samples may not span the residual's monomials (seed 2 at step 6 once raised a bare
-    # ValueError): the step must fail as a CertificateError naming its knot.
-    try:
-        funnel = ef.sampling_sos(nonlinear_in_w, stage="paper", disturbance_sampling="paper", seed=seed)
-    except ef.CertificateError as error:
-        assert error.knot is not None and 0 <= error.knot < nonlinear_in_w.n_knots - 1
-        assert f"step {error.knot} -> {error.knot + 1}" in str(error)
-    else:
-        assert funnel.success and not funnel.certified and funnel.diagnostics["checked"].all()
+@pytest.mark.parametrize("seed", [2, 3])
+def test_paper_route_refuses_the_step_whose_check_samples_cannot_span_the_residual(nonlinear_in_w, seed):
+    # Each draw of the paper's sampled variety has its own Newton roots. With seeds 2 and 3
+    # steps 0 and 1 find no critical disturbance inside W (the variety is S^1 x ∂W), step 2
+    # finds some, and its fresh samples then do not span the residual's 25 monomials of
+    # degree 4: no bound at all, so the step raises (seed 2 at step 6 once raised a bare
+    # ValueError) naming its knot, and on_failure="flag" cannot keep a level for it either.
+    options = dict(stage="paper", disturbance_sampling="paper", seed=seed)
+    message = r"^step 2 -> 3: the fresh samples cannot check the residual: 25 monomials are not independent"
+    for on_failure in ("raise", "flag"):
+        with pytest.raises(ef.CertificateError, match=message) as failure:
+            ef.sampling_sos(nonlinear_in_w, on_failure=on_failure, **options)
+        assert failure.value.knot == 2
+    done = failure.value.funnel
+    assert done.n_knots == 3 and done.success and done.guarantee == "first-order condition"
+    roots = done.diagnostics["roots_inside"]
+    assert roots.iloc[1] == 0 and roots.iloc[2] > 0
+    # The steps before it are those of a run that stops there (the same draws, in order).
+    np.testing.assert_array_equal(done.rho, ef.sampling_sos(nonlinear_in_w.segment(0, 3), **options).rho)
+
+
+@pytest.mark.slow  # 6-8 s: 20 steps of Newton root finding
+def test_paper_route_certifies_every_step_with_seed_1(nonlinear_in_w):
+    # With seed 1 every step's draw spans its residual and passes its check, on the full horizon.
+    funnel = ef.sampling_sos(nonlinear_in_w, stage="paper", disturbance_sampling="paper", seed=1)
+    assert funnel.success and funnel.guarantee == "first-order condition" and not funnel.certified
+    assert funnel.diagnostics["checked"].iloc[1:].all() and (funnel.diagnostics["roots_inside"].iloc[1:] >= 0).all()
+    # What it certifies holds: no point of a slice breaks the Taylor model's stage condition.
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=8, pool=200)
+    assert verdict.max_margin <= 1e-9
 
 
 def test_lifted_and_paper_disturbance_sampling_agree_for_additive_wind():
@@ -216,3 +234,61 @@ def test_options_are_validated():
         ef.sampling_sos(problem, stage="paper", remainder=True)
     with pytest.raises(ValueError, match="condition"):
         ef.falsify(problem, ef.sampling_sos(problem, stage="paper"), condition="energy")
+
+
+@pytest.fixture(scope="module")
+def backward_dubins():
+    problem = ef.scenarios.dubins(n_knots=11)
+    return problem, ef.sampling_sos(problem, direction="backward", goal=0.0144)
+
+
+def test_falsifier_checks_every_step_of_a_backward_funnel_and_finds_nothing(backward_dubins):
+    problem, backward = backward_dubins
+    assert backward.success and backward.guarantee == "exact step" and backward.options.direction == "backward"
+    verdict = ef.falsify(problem, backward, condition="flow")
+    assert verdict.frame["knot"].tolist() == list(range(10))  # every step k -> k + 1
+    np.testing.assert_array_equal(verdict.frame["rho_next"], backward.rho[1:])
+    assert not verdict.violated and verdict.max_margin <= 0.0
+    # The search is not idle: it comes within 0.2 % of every certified level.
+    assert verdict.frame["margin"].min() > -2e-3
+
+
+def test_falsifier_finds_the_one_shrunk_slice_of_a_backward_funnel(backward_dubins):
+    problem, backward = backward_dubins
+    honest = ef.falsify(problem, backward, condition="flow")
+    factor = np.ones(11)
+    factor[5] = 0.97  # slice 5 shrunk by 3 %: step 4 -> 5 now lands outside it
+    shrunk = dataclasses.replace(backward, rho=backward.rho * factor, certified=False, guarantee="none")
+    verdict = ef.falsify(problem, shrunk, condition="flow")
+    margins = verdict.frame["margin"].to_numpy()
+    assert verdict.violated and np.flatnonzero(margins > 0).tolist() == [4]
+    # Step 4's worst state is the same one (the search does not look at rho_5), now measured
+    # against the smaller level; step 5 starts from a smaller slice and keeps its room.
+    assert verdict.frame["worst"].iloc[4] == honest.frame["worst"].iloc[4]
+    np.testing.assert_allclose(margins[4], (1.0 + honest.frame["margin"].iloc[4]) / 0.97 - 1.0, rtol=1e-12)
+    assert margins[5] < honest.frame["margin"].iloc[5] <= 0.0
+    assert not ef.verify(shrunk).passed and ef.verify(backward).passed
+
+
+def test_backward_funnel_raises_at_its_first_step_when_no_level_checks_out():
+    # Too few samples (17 < the 25 of the Hilbert function) and no re-solve: the last step,
+    # the first one backward, passes its check at no level.
+    problem = ef.scenarios.dubins(n_knots=6)
+    with pytest.raises(ef.CertificateError, match=r"^step 4 -> 5: no level certified to reach rho_next = 0\.05 "
+                                                  r"\(certificate not verified \(status optimal, fresh-sample "
+                                                  r"residual .* > tol 1e-06, 17 samples\)\)") as failure:
+        ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0)
+    assert failure.value.knot == 4 and failure.value.funnel is None  # no step certified
+
+
+@pytest.mark.xfail(strict=True, reason="bug: direction='backward' ignores on_failure='flag': _largest_level raises "
+                                       "CertificateError('no level certified to reach rho_next') for a step that "
+                                       "passes its check at no level, so the documented best-effort funnel with "
+                                       "success=False is never returned (sampling_sos.py, _largest_level/_accept)")
+def test_backward_funnel_flags_a_step_that_never_checks_out():
+    problem = ef.scenarios.dubins(n_knots=6)
+    flagged = ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0,
+                              on_failure="flag")
+    assert not flagged.success and not flagged.certified
+    assert not flagged.diagnostics["checked"].iloc[4]  # backward, step 4 -> 5 is reported on row 4
+    assert "first 4 -> 5" in flagged.message
