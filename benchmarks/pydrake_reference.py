@@ -2,12 +2,14 @@
 side with ``edlfunnel.sampling_sos`` and ``edlfunnel.multiplier_sos`` in one process.
 
 drake is not a dependency of edlfunnel (it is large, and the library does not need it):
-this script is the source of ``edlfunnel.bench.PYDRAKE_DUBINS_MS``. Run it in a separate
-environment::
+this script measures the peer figure of the bench's ``per_knot`` section and writes it, with
+the date of its run and the machine, to ``benchmarks/results/pydrake_reference.csv``
+(:data:`benchmarks.per_knot.PYDRAKE_CSV`, columns :data:`benchmarks.per_knot.PYDRAKE_COLUMNS`),
+which the bench reads. Run it in a separate environment, from the repository root::
 
     python3.11 -m venv /tmp/drake-venv
     /tmp/drake-venv/bin/pip install drake -r requirements.txt
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src /tmp/drake-venv/bin/python benchmarks/pydrake_reference.py
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src /tmp/drake-venv/bin/python -m benchmarks.pydrake_reference
 
 Per knot k (the program of ``edlfunnel.multiplier_sos``; Dubins: n = 3, p = 0):
 
@@ -20,19 +22,22 @@ certify the same polynomial); then, like edlfunnel, level = β + margin (the res
 A funnel without the rounding check (ρ_{k+1} = β ρ_k) is timed too.
 """
 
+import datetime
 import importlib.metadata
 import sys
 import time
 
 import numpy as np
+import pandas as pd
 from pydrake.all import MathematicalProgram, Monomial, MonomialBasis, Polynomial, Solve, Variables
 
-import edlfunnel
-from edlfunnel.bench import scenario, timed_solve
 from edlfunnel.funnel.multiplier_sos import _stage_coefficients
 from edlfunnel.funnel.options import MultiplierSOSOptions
 from edlfunnel.funnel.stage import build_stages
 from edlfunnel.polynomials import monomial_exponents
+
+from benchmarks.common import machine, scenario, timed_solve
+from benchmarks.per_knot import PYDRAKE_COLUMNS, PYDRAKE_CSV
 
 ORDER = MultiplierSOSOptions().order  # 3, edlfunnel's default
 TOL = MultiplierSOSOptions().tol
@@ -120,7 +125,7 @@ def main():
     steps = N - 1
     print(f"drake {importlib.metadata.version('drake')}; "
           f"python {sys.version.split()[0]}; numpy {np.__version__}; OPENBLAS_NUM_THREADS=1")
-    print(f"problem: edlfunnel.bench.scenario('dubins') = dubins(): n_knots={N}, n={problem.system.n}, "
+    print(f"problem: benchmarks.scenario('dubins') = dubins(): n_knots={N}, n={problem.system.n}, "
           f"p={problem.system.p}; pydrake / multiplier_sos: stage='paper', order={ORDER}")
 
     # ---- pydrake: one warm-up run, then REPEATS timed runs ----
@@ -159,15 +164,15 @@ def main():
 
     # ---- edlfunnel, same process, back to back, bench's timed_solve (3-knot warm-up each) ----
     cases = [
-        ("edlfunnel multiplier_sos (Clarabel)", edlfunnel.multiplier_sos, {}),
-        ("edlfunnel sampling_sos (ipm) [bench per_knot: stage=discrete]", edlfunnel.sampling_sos,
+        ("edlfunnel multiplier_sos (Clarabel)", "multiplier_sos", {}),
+        ("edlfunnel sampling_sos (ipm) [bench per_knot: stage=discrete]", "sampling_sos",
          dict(seed=0, progress=False)),
-        ("edlfunnel sampling_sos (ipm, stage=paper)", edlfunnel.sampling_sos,
+        ("edlfunnel sampling_sos (ipm, stage=paper)", "sampling_sos",
          dict(seed=0, progress=False, stage="paper")),
     ]
     results = {}
-    for label, solve, kw in cases:
-        runs = [timed_solve(solve, problem, **kw) for _ in range(REPEATS)]
+    for label, method, kw in cases:
+        runs = [timed_solve(method, problem, **kw) for _ in range(REPEATS)]
         assert all(r.funnel is not None for r in runs), label
         per = [1e3 * r.wall_s / r.steps for r in runs]
         sdp_ms = [1e3 * r.funnel.timing["solver"] / r.steps for r in runs]
@@ -198,6 +203,17 @@ def main():
     # Levels of pydrake vs multiplier_sos knot by knot, first few.
     print("rho pydrake / rho multiplier_sos at knots 0,10,...:",
           [round(float(rho_d[k] / ref[k]), 8) for k in range(0, N, 10)])
+
+    # ---- the figures the bench reads, with the date and the machine of this run ----
+    common = dict(problem="dubins", knots=N, date=datetime.date.today().isoformat(), machine=machine(),
+                  drake=importlib.metadata.version("drake"), source="benchmarks/pydrake_reference.py")
+    figures = pd.DataFrame([dict(implementation=rows[1][0], rounding_check=False, per_knot_ms=rows[1][1],
+                                 sdp_ms=rows[1][2], **common),
+                            dict(implementation=rows[0][0], rounding_check=True, per_knot_ms=rows[0][1],
+                                 sdp_ms=rows[0][2], **common)], columns=PYDRAKE_COLUMNS)
+    PYDRAKE_CSV.parent.mkdir(parents=True, exist_ok=True)
+    figures.to_csv(PYDRAKE_CSV, index=False)
+    print(f"wrote {PYDRAKE_CSV}")
 
 
 if __name__ == "__main__":

@@ -19,8 +19,8 @@ import re
 
 import pytest
 
-#: Every public module; ``plotting`` and ``bench`` are imported lazily by ``edlfunnel``,
-#: so they are imported explicitly here.
+#: Every public module; ``plotting`` is imported lazily by ``edlfunnel``, so it is imported
+#: explicitly here, and so are the modules of the benchmark suite beside the library.
 MODULES = [
     "edlfunnel",
     "edlfunnel.funnel",
@@ -38,7 +38,18 @@ MODULES = [
     "edlfunnel.plotting",
     "edlfunnel.sweep",
     "edlfunnel.progress",
-    "edlfunnel.bench",
+    "benchmarks.common",
+    "benchmarks.methods",
+    "benchmarks.shapes",
+    "benchmarks.threads",
+    "benchmarks.per_knot",
+    "benchmarks.monte_carlo",
+    "benchmarks.scaling",
+    "benchmarks.verify",
+    "benchmarks.ipm",
+    "benchmarks.waits",
+    "benchmarks.targets",
+    "benchmarks.cli",
 ]
 
 #: Callables exempt from the check, each with its reason. Only deprecated aliases belong

@@ -16,8 +16,8 @@ that its certificates are those of its data.
 :func:`sos_gram` decides whether a polynomial is a sum of squares (the paper's eq.
 sos-sdp), :func:`region_of_attraction` is the time-invariant special case of a funnel
 (with its brute-force checks in :mod:`edlfunnel.roa`), and
-:mod:`edlfunnel.bench` measures the solvers (``python -m edlfunnel.bench``; not imported
-by ``import edlfunnel``, nor is matplotlib until :mod:`edlfunnel.plotting` is used).
+the benchmark suite beside the library, ``benchmarks/`` in the repository, measures the solvers
+(``python -m benchmarks``); matplotlib is not imported until :mod:`edlfunnel.plotting` is used.
 """
 
 from . import funnel, models, roa, sampled, scenarios, sos, trajopt
@@ -90,8 +90,8 @@ __all__ = [
 
 
 def __getattr__(name):
-    # plotting (matplotlib) and bench load on first use, so `import edlfunnel` stays light.
-    if name in ("plotting", "bench"):
+    # plotting (matplotlib) loads on first use, so `import edlfunnel` stays light.
+    if name == "plotting":
         import importlib
 
         return importlib.import_module(f".{name}", __name__)

@@ -6,7 +6,7 @@
   (:func:`~edlfunnel.funnel.linear_stage_levels`) every solver must reproduce;
 * :func:`drag_cart`: a cart with quadratic drag in the airspeed, whose stage function is
   not affine in the disturbance (the paper's Newton sampler of O(x̄) has work to do);
-* :func:`chain`: an n-state polynomial chain, the scaling family of :mod:`edlfunnel.bench`.
+* :func:`chain`: an n-state polynomial chain, the scaling family of ``benchmarks/``.
 
 Every function states its choices in its docstring and returns a System or a
 :class:`~edlfunnel.funnel.FunnelProblem`.

@@ -657,7 +657,7 @@ def entry_bounds(funnel, model=None, origin=None, loads=True, knots=None, progre
     loads : bool
         Include the certified loads. They are the costly part: two small SDPs (upper and
         lower bound) per knot and load, about 55 ms per knot on two cores (7 s for the 121
-        knots of the book's entry funnel, measured by ``python -m edlfunnel.bench --only
+        knots of the book's entry funnel, measured by ``python -m benchmarks --only
         waits``; the state extents take milliseconds).
         ``knots`` bounds fewer.
     knots : sequence of int, optional
