@@ -24,8 +24,8 @@ import types
 import pytest
 
 #: Every public module, and every module a notebook imports or reaches by attribute
-#: (:func:`notebook_modules` checks that none is missing); ``plotting`` and ``bench`` are
-#: imported lazily by ``edlfunnel``, so they are imported explicitly here.
+#: (:func:`notebook_modules` checks that none is missing), and the modules of the
+#: benchmark suite beside the library.
 MODULES = [
     "edlfunnel",
     "edlfunnel.funnel",
@@ -46,11 +46,22 @@ MODULES = [
     "edlfunnel.scenarios.msl_analysis",
     "edlfunnel.sweep",
     "edlfunnel.progress",
-    "edlfunnel.bench",
     "edlfunnel.sampled",
     "edlfunnel.funnel.stage",
     "edlfunnel.funnel.disturbances",
     "edlfunnel.funnel.diagnostics",
+    "benchmarks.common",
+    "benchmarks.methods",
+    "benchmarks.shapes",
+    "benchmarks.threads",
+    "benchmarks.per_knot",
+    "benchmarks.monte_carlo",
+    "benchmarks.scaling",
+    "benchmarks.verify",
+    "benchmarks.ipm",
+    "benchmarks.waits",
+    "benchmarks.targets",
+    "benchmarks.cli",
 ]
 
 #: Public classes whose constructor cannot be inspected (an ``__init__`` from outside the

@@ -16,8 +16,8 @@ that its certificates are those of its data.
 :func:`sos_gram` decides whether a polynomial is a sum of squares (the paper's eq.
 sos-sdp), :func:`region_of_attraction` is the time-invariant special case of a funnel
 (with its brute-force checks in :mod:`edlfunnel.roa`), and
-:mod:`edlfunnel.bench` measures the solvers (``python -m edlfunnel.bench``; not imported
-by ``import edlfunnel``, nor is matplotlib until :mod:`edlfunnel.plotting` is used).
+the benchmark suite beside the library, ``benchmarks/`` in the repository, measures the solvers
+(``python -m benchmarks``).
 
 Every name below, and every submodule (:mod:`edlfunnel.plotting`, :mod:`edlfunnel.sweep`,
 :mod:`edlfunnel.sampled`, ...), is imported on first access (a module ``__getattr__``,
