@@ -72,24 +72,7 @@ UNINSPECTABLE = {}
 #: Known documentation gaps (bugs in src/, found when the notebooks' modules were added):
 #: public callable -> its undocumented parameters. Each is a strict xfail, so documenting
 #: the parameters makes it pass and the entry must then be removed.
-KNOWN_GAPS = {
-    "edlfunnel.funnel.disturbances.paper_disturbance_samples": ['starts_per_point', 'max_iter', 'tol'],
-    "edlfunnel.funnel.stage.DiscreteStage.level": ['model_bound', 'rho'],
-    "edlfunnel.funnel.stage.DiscreteStage.model": ['rho'],
-    "edlfunnel.funnel.stage.DiscreteStage.physical": ['z', 'v', 'rho'],
-    "edlfunnel.funnel.stage.DiscreteStage.values": ['z', 'v', 'rho'],
-    "edlfunnel.funnel.stage.PaperStage.disturbance_gradient": ['z', 'v', 'rho'],
-    "edlfunnel.funnel.stage.PaperStage.physical": ['z', 'v', 'rho'],
-    "edlfunnel.funnel.stage.PaperStage.values": ['z', 'v', 'rho'],
-    "edlfunnel.funnel.stage.StepModel": ['whitened', 'exponents', 'n', 'order', 'interval'],
-    "edlfunnel.funnel.stage.StepModel.certified_form": ['z', 'v'],
-    "edlfunnel.funnel.stage.StepModel.parts": ['z', 'v', 'top'],
-    "edlfunnel.funnel.stage.batch_step_models": ['problem', 'knots', 'transform', 'order', 'remainders', 'substeps'],
-    "edlfunnel.funnel.stage.install_step_models": ['stages', 'rhos', 'result'],
-    "edlfunnel.funnel.stage.iterate_step_models": ['problem', 'knots', 'transform', 'order', 'remainders', 'substeps', 'symbolic'],
-    "edlfunnel.funnel.stage.reference_defect": ['problem', 'k'],
-    "edlfunnel.funnel.stage.reference_defects": ['problem'],
-}
+KNOWN_GAPS = {}
 
 NOTEBOOKS = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 

@@ -281,10 +281,6 @@ def test_backward_funnel_raises_at_its_first_step_when_no_level_checks_out():
     assert failure.value.knot == 4 and failure.value.funnel is None  # no step certified
 
 
-@pytest.mark.xfail(strict=True, reason="bug: direction='backward' ignores on_failure='flag': _largest_level raises "
-                                       "CertificateError('no level certified to reach rho_next') for a step that "
-                                       "passes its check at no level, so the documented best-effort funnel with "
-                                       "success=False is never returned (sampling_sos.py, _largest_level/_accept)")
 def test_backward_funnel_flags_a_step_that_never_checks_out():
     problem = ef.scenarios.dubins(n_knots=6)
     flagged = ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0,

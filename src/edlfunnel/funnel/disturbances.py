@@ -142,6 +142,12 @@ def paper_disturbance_samples(stage, rho, count, rng, starts_per_point=3, max_it
     count : int
         Number of state samples z (the result has at least ``count`` rows).
     rng : numpy.random.Generator
+    starts_per_point : int
+        Newton starts in the disturbance ball per state sample.
+    max_iter : int
+        Newton iterations per start.
+    tol : float
+        Convergence tolerance of Newton on ‖∂ĝ/∂v‖ (whitened units).
 
     Returns
     -------

@@ -196,7 +196,9 @@ class StepPrograms:
                 self._kept[key], self._first[key] = entry, first
         else:
             entry, first = self._kept[key], self._first[key]
-        largest = first * 2 ** self.options.max_rounds
+        # A per-step set is drawn afresh each round and lives one step: only the rounds limit it
+        # (its sampler may return more points than asked, so a cap on its size would bind early).
+        largest = math.inf if per_step else first * 2 ** self.options.max_rounds
         rounds = solves = 0
         solve_time = 0.0
         while True:
@@ -210,7 +212,7 @@ class StepPrograms:
             if solved.ok or rounds >= self.options.max_rounds or size >= largest:
                 break
             rounds += 1
-            entry = self._draw(variety, min(2 * size, largest), None if per_step else sample_set.hilbert)
+            entry = self._draw(variety, int(min(2 * size, largest)), None if per_step else sample_set.hilbert)
             if not per_step:
                 self._kept[key] = entry
         return Rounds(solved, sample_set, program, rounds, solves, solve_time)

@@ -223,7 +223,15 @@ def _fixed_shape_funnel(problem, options):
             rho[-1] = goal_level(problem, options.goal)
             for k in range(N - 2, -1, -1):
                 check_time_limit(k, options, start)
-                rho[k], steps[k] = _largest_level(lambda r, k=k: step(k, r), rho[k + 1], options.backward_rtol, k)
+                try:
+                    rho[k], steps[k] = _largest_level(lambda r, k=k: step(k, r), rho[k + 1], options.backward_rtol, k)
+                except CertificateError:
+                    if options.on_failure == "raise":
+                        raise
+                    # No level checks out: the largest whose (unchecked) step reaches ρ_{k+1},
+                    # flagged as the forward steps are (best effort).
+                    rho[k], steps[k] = _largest_level(lambda r, k=k: step(k, r), rho[k + 1], options.backward_rtol,
+                                                      k, checked=False)
                 _accept(k, steps[k], options)
                 bar.update()
     except CertificateError as error:
@@ -393,14 +401,16 @@ class _LevelPredictor:
         return np.array(levels)
 
 
-def _largest_level(bound, rho_next, rtol, knot, max_expansions=40):
+def _largest_level(bound, rho_next, rtol, knot, max_expansions=40, checked=True):
     """Largest ρ with a certified ρ · ratio(ρ) ≤ ρ_next, by bracketing and bisection in log ρ.
 
-    Returns the certified lower end of the final bracket and its step.
+    Returns the certified lower end of the final bracket and its step. With ``checked``
+    False a step whose certificate did not check out counts too (``on_failure="flag"``,
+    when no level checks out).
     """
     def feasible(r):
         result = bound(r)
-        return result.ok and r * result.ratio <= rho_next, result
+        return (result.ok or not checked) and r * result.ratio <= rho_next, result
 
     ok, guess = feasible(rho_next)
     rho_try = rho_next / guess.ratio if np.isfinite(guess.ratio) and guess.ratio > 0 else rho_next
@@ -483,8 +493,9 @@ def _assemble(problem, options, seed, rho, steps, solves, solve_times, total_tim
     described = {"exact step": "the exact RK4 step", "Taylor model": f"the order-{options.order} Taylor model only",
                  "first-order condition": "the paper's first-order condition only (not a bound on the step)"}
     if failed:
-        message = (f"{len(failed)} step(s) failed their check (first {failed[0]} -> {failed[0] + 1}: "
-                   f"{steps[failed[0]].failure}); their levels are best effort")
+        first = failed[0] if forward else failed[-1]  # the first the solver met
+        message = (f"{len(failed)} step(s) failed their check (first {first} -> {first + 1}: "
+                   f"{steps[first].failure}); their levels are best effort")
     else:
         shares = [r["remainder_share"] for r in records if np.isfinite(r.get("remainder_share", math.nan))]
         message = f"{N - 1} steps certified for {described[guarantee]}"

@@ -100,12 +100,24 @@ def _whitening(problem, k):
 
 
 def reference_defects(problem):
-    """Relative RK4 defect of the reference at every step, shape (N − 1,) (see :data:`REFERENCE_DEFECT_RTOL`)."""
+    """Relative RK4 defect of the reference at every step, shape (N − 1,) (see :data:`REFERENCE_DEFECT_RTOL`).
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    """
     return np.array([reference_defect(problem, k) for k in range(problem.n_knots - 1)])
 
 
 def reference_defect(problem, k):
-    """Relative RK4 defect of the reference at step k (see :data:`REFERENCE_DEFECT_RTOL`)."""
+    """Relative RK4 defect of the reference at step k (see :data:`REFERENCE_DEFECT_RTOL`).
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    k : int
+        The step k → k+1.
+    """
     ref = problem.reference
     predicted = rk4_step(lambda x: problem.system.f(x, ref.u[k]), ref.x[k], ref.t[k + 1] - ref.t[k])
     scale = np.linalg.norm(ref.x[k + 1] - ref.x[k]) + 1e-9 * (1 + np.linalg.norm(ref.x[k + 1]))
@@ -124,7 +136,24 @@ class _WhitenedStage:
         self.disturbance_whitening = problem.disturbance_set.whitening if self.p else np.zeros((0, 0))
 
     def physical(self, z, v, rho):
-        """(x̄, w) for whitened points z (M, n) and v (M, p), at level ρ_k = rho."""
+        """(x̄, w) for whitened points z (M, n) and v (M, p), at level ρ_k = rho.
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        rho : float
+            ρ_k, the level of the slice.
+
+        Returns
+        -------
+        xbar : ndarray, shape (M, n)
+            Deviations from x*_k, in the state's units.
+        w : ndarray, shape (M, p)
+            Disturbances, in their units.
+        """
         return math.sqrt(2.0 * rho) * z @ self.chol_inv_t.T, v @ self.disturbance_whitening.T
 
 
@@ -159,13 +188,33 @@ class PaperStage(_WhitenedStage):
         self.degree = order + 1
 
     def values(self, z, v, rho):
-        """ĝ at whitened points z (M, n), v (M, p); shape (M,)."""
+        """ĝ at whitened points z (M, n), v (M, p); shape (M,).
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        rho : float
+            ρ_k, the level of the slice.
+        """
         xbar, w = self.physical(z, v, rho)
         growth = np.einsum("mi,mi->m", self.dynamics(np.concatenate([xbar, w], axis=1)), xbar @ self.P_k)
         return (0.5 * np.sum((xbar @ self.P_next) * xbar, axis=1) + self.dt * growth) / rho
 
     def disturbance_gradient(self, z, v, rho):
-        """∂ĝ/∂v and ∂²ĝ/∂v² at whitened points (Appendix B), shapes (M, p) and (M, p, p)."""
+        """∂ĝ/∂v and ∂²ĝ/∂v² at whitened points (Appendix B), shapes (M, p) and (M, p, p).
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        rho : float
+            ρ_k, the level of the slice.
+        """
         xbar, w = self.physical(z, v, rho)
         arguments = np.concatenate([xbar, w], axis=1)
         costate = xbar @ self.P_k  # P_k x̄
@@ -193,14 +242,21 @@ class StepModel:
     times the cubic, above all) inside the SOS is what keeps this tight: the triangle
     inequality on the whole truncation error would pay their worst case in every direction.
 
-    Attributes
+    Parameters
     ----------
-    exponents : ndarray of int, shape (T, n + p)
-        Graded monomials of degree ≤ R in (z, v).
     whitened : ndarray, shape (n, T)
         P on ``exponents`` (constant term included).
+    exponents : ndarray of int, shape (T, n + p)
+        Graded monomials of degree ≤ R in (z, v).
+    n : int
+        State dimension (the first n coordinates of ``exponents`` are z).
     order : int
         r (the SOS model has degree 2r).
+    interval : float
+        The bound of the exact step minus P in the P_{k+1} norm (NaN without remainder).
+
+    Attributes
+    ----------
     tail, interval : float
         As above (0 and NaN for a model without remainder, R = r).
     injective : bool
@@ -227,6 +283,15 @@ class StepModel:
 
         The monomials are graded, so the parts are consecutive columns: only the table of
         the monomials up to ``top`` is evaluated (the certified form needs degree 2r, not R).
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        top : int, optional
+            The highest degree returned (default R).
         """
         top = int(self._degrees.max()) if top is None else min(int(top), int(self._degrees.max()))
         starts = np.searchsorted(self._degrees, np.arange(top + 2))
@@ -235,7 +300,15 @@ class StepModel:
                 for i in range(top + 1)]
 
     def certified_form(self, z, v):
-        """ĝ · ρ_k = ½ Σ_{i+j ≤ 2r} ⟨P_i, P_j⟩ at whitened points, shape (M,)."""
+        """ĝ · ρ_k = ½ Σ_{i+j ≤ 2r} ⟨P_i, P_j⟩ at whitened points, shape (M,).
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        """
         parts = self.parts(z, v, 2 * self.order)
         total = 0.0
         for i, a in enumerate(parts):
@@ -491,21 +564,49 @@ class StepModelCache:
         self.raw, self.evaluations, self._models = None, 0, {}
 
     def covers(self, rho):
-        """Whether the last evaluation can be rescaled to level ``rho``."""
+        """Whether the last evaluation can be rescaled to level ``rho``.
+
+        Parameters
+        ----------
+        rho : float
+            ρ_k.
+        """
         return self.raw is not None and rho <= self.raw[0] <= REUSE_FACTOR * rho
 
     def install(self, rho, coefficients, generators, intervals, exponents):
-        """Keep an evaluation at level ``rho``, dropping the models made from the previous one."""
+        """Keep an evaluation at level ``rho``, dropping the models made from the previous one.
+
+        Parameters
+        ----------
+        rho : float
+            The level ρ_g it was evaluated at.
+        coefficients : ndarray, shape (n, T)
+        generators : ndarray, shape (n, S)
+        intervals : ndarray, shape (n,)
+        exponents : ndarray of int, shape (T, n + p)
+            One step's part of :func:`batch_step_models`.
+        """
         self.raw = (float(rho), coefficients, generators, intervals, exponents)
         self._models = {}
         self.evaluations += 1
 
     def model(self, rho):
-        """The model kept for level ``rho``, or None."""
+        """The model kept for level ``rho``, or None.
+
+        Parameters
+        ----------
+        rho : float
+        """
         return self._models.get(rho)
 
     def keep(self, rho, model):
-        """Keep ``model`` for level ``rho`` and return it."""
+        """Keep ``model`` for level ``rho`` and return it.
+
+        Parameters
+        ----------
+        rho : float
+        model : StepModel
+        """
         self._models[rho] = model
         return model
 
@@ -538,7 +639,13 @@ class DiscreteStage(_WhitenedStage):
         return self.cache.evaluations
 
     def model(self, rho):
-        """The :class:`StepModel` at level ρ_k = rho (cached per level)."""
+        """The :class:`StepModel` at level ρ_k = rho (cached per level).
+
+        Parameters
+        ----------
+        rho : float
+            ρ_k.
+        """
         rho = float(rho)
         model = self.cache.model(rho)
         if model is None:
@@ -566,7 +673,17 @@ class DiscreteStage(_WhitenedStage):
         return StepModel(whitened, exponents, self.n, self.order, interval)
 
     def values(self, z, v, rho):
-        """ĝ at whitened points z (M, n), v (M, p), shape (M,): the certified form over ρ_k."""
+        """ĝ at whitened points z (M, n), v (M, p), shape (M,): the certified form over ρ_k.
+
+        Parameters
+        ----------
+        z : ndarray, shape (M, n)
+            Whitened states, on or in the unit sphere (x̄ = √(2ρ_k) C_k⁻ᵀ z).
+        v : ndarray, shape (M, p)
+            Whitened disturbances, in the unit ball (w = L_W v).
+        rho : float
+            ρ_k, the level of the slice.
+        """
         return self.model(rho).certified_form(z, v) / rho
 
     def level(self, model_bound, rho):
@@ -574,6 +691,13 @@ class DiscreteStage(_WhitenedStage):
 
         Returns ½ (√(2 (ρ̂ + tail)) + interval)² with ρ̂ = model_bound · ρ_k (see
         :class:`StepModel`), or ρ̂ when the remainder is not bounded.
+        
+        Parameters
+        ----------
+        model_bound : float
+            The certified bound of ĝ on the slice and W (a ratio to ρ_k).
+        rho : float
+            ρ_k.
         """
         model = self.model(rho)
         if not self.bounds_remainder or (model.tail == 0.0 and model.interval == 0.0):
@@ -623,7 +747,19 @@ def step_model_batch(stages, rhos):
 
 
 def batch_step_models(problem, knots, transform, order, remainders, substeps):
-    """:func:`step_taylor_models` of one step from each knot: the work of one batch (here or in a worker)."""
+    """:func:`step_taylor_models` of one step from each knot: the work of one batch (here or in a worker).
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    knots, transform, order, remainders, substeps
+        As :func:`step_taylor_models` takes them (what :func:`step_model_batch` returns).
+
+    Returns
+    -------
+    tuple
+        (coefficients, generators, intervals, exponents) of :func:`step_taylor_models`.
+    """
     # Far too large a slice overflows the arithmetic to inf; the step's model then refuses
     # it (StepModel), so the overflow is an answer here, not a warning.
     with np.errstate(over="ignore", invalid="ignore"):
@@ -631,7 +767,17 @@ def batch_step_models(problem, knots, transform, order, remainders, substeps):
 
 
 def install_step_models(stages, rhos, result):
-    """Give every stage its part of a batch's result (:func:`batch_step_models`), computed at ``rhos``."""
+    """Give every stage its part of a batch's result (:func:`batch_step_models`), computed at ``rhos``.
+
+    Parameters
+    ----------
+    stages : sequence of DiscreteStage
+        The stages of the batch, in its order.
+    rhos : sequence of float
+        The level ρ_k at which each was evaluated.
+    result : tuple
+        (coefficients, generators, intervals, exponents) of :func:`batch_step_models`.
+    """
     coefficients, generators, intervals, exponents = result
     for b, stage in enumerate(stages):
         stage.cache.install(rhos[b], coefficients[b], generators[b], intervals[b], exponents)
@@ -723,6 +869,22 @@ def iterate_step_models(problem, knots, transform, order, remainders, substeps=1
     exponents (T, n + p): what a caller that certifies the steps of a window one by one
     needs, without computing the rest of the window first. The same arguments as
     :func:`step_taylor_models` (``steps`` aside), and the same bits step by step.
+
+    Parameters
+    ----------
+    problem : FunnelProblem
+    knots : sequence of int
+        Starting knots.
+    transform : ndarray, shape (B, n + p, n + p)
+        Per start, the map from y to (x̄, w).
+    order : int
+        Degree R of the models.
+    remainders : bool
+        Bound the remainders.
+    substeps : int
+        RK4 steps per knot interval.
+    symbolic : bool
+        Keep the remainders as affine forms in error symbols.
     """
     system, ref = problem.system, problem.reference
     n, p = system.n, system.p
