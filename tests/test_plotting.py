@@ -133,3 +133,21 @@ def test_a_failed_funnel_is_drawn_and_described(linear_funnel):
     assert ax.get_xlim() == (problem.t[0], problem.t[-1])
     assert any("not certified" in t.get_text() for t in ax.get_legend().get_texts())
     plt.close(fig)
+
+
+def test_plot_rho_refuses_funnels_of_different_shapes_and_the_radius_plot_takes_them():
+    problem = ef.scenarios.dubins(n_knots=21)
+    fixed = ef.sampling_sos(problem)
+    wider = ef.funnel.linear_ellipsoid(problem)
+    plotting.plot_rho([fixed, wider])  # the same P_k: levels compare
+    plt.close("all")
+    reshaped = ef.Funnel(t=fixed.t, rho=fixed.rho, P=2.0 * fixed.P, reference=fixed.reference, method="linear_ellipsoid",
+                         certified=False, guarantee="none", success=True, message="", options=None)
+    with pytest.raises(ValueError, match="plot_equivalent_radius"):
+        plotting.plot_rho([fixed, reshaped])
+    fig, ax = plotting.plot_equivalent_radius([fixed, reshaped])
+    lines = ax.get_lines()
+    np.testing.assert_allclose(lines[0].get_ydata(), fixed.equivalent_radius())
+    # doubling P at the same level shrinks every semi-axis by √2
+    np.testing.assert_allclose(lines[1].get_ydata(), fixed.equivalent_radius() / np.sqrt(2.0), rtol=1e-12)
+    plt.close(fig)

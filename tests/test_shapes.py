@@ -211,3 +211,31 @@ def test_a_step_that_fails_its_check_is_flagged_at_its_step():
     assert done.certified and done.n_knots == k + 1
     np.testing.assert_array_equal(done.rho, free.rho[: k + 1])
     np.testing.assert_array_equal(done.P, free.P[: k + 1])
+
+
+def test_shape_certificates_link_the_funnels_own_levels(dubins_funnels):
+    # level_from / level_to mean the same in every funnel: the levels of the two slices the
+    # step links; λ, the level in the certificate's own frame, is kept as image_level.
+    _, optimized, _ = dubins_funnels
+    for certificate in optimized.certificates:
+        anchor = certificate.knot if certificate.anchor is None else certificate.anchor
+        assert certificate.level_from == optimized.rho[anchor]
+        assert certificate.level_to == optimized.rho[certificate.knot + 1]
+        # S_{k+1} = A⁻ᵀ P̃ A⁻¹ / λ: the next slice is the certified set mapped back at level 1,
+        # so λ ≥ 1 + the model's certified bound (the identity is written at level 1).
+        assert certificate.image_level >= 1.0 + certificate.residual_bound - 1e-12
+    tampered = list(optimized.certificates)
+    tampered[3] = dataclasses.replace(tampered[3], level_to=0.5 * tampered[3].level_to)
+    with pytest.raises(ValueError, match=r"step 3 -> 4: the certificate was computed for rho\[4\]"):
+        dataclasses.replace(optimized, certificates=tuple(tampered))
+
+
+def test_equivalent_radius_compares_funnels_of_different_shapes(dubins_funnels):
+    _, optimized, fixed = dubins_funnels
+    for funnel in (fixed, optimized):
+        n = funnel.P.shape[1]
+        # the volume of {½ x̄ᵀ P x̄ ≤ ρ} is that of the unit ball times Π √(2ρ/λ_i(P))
+        semi_axes = np.sqrt(2.0 * funnel.rho[:, None] / np.linalg.eigvalsh(funnel.P))
+        np.testing.assert_allclose(funnel.equivalent_radius(), semi_axes.prod(axis=1) ** (1.0 / n), rtol=1e-10)
+    # optimised shapes are tighter: smaller slices by volume at every knot after the first
+    assert np.all(optimized.equivalent_radius()[1:] < fixed.equivalent_radius()[1:])

@@ -17,7 +17,7 @@ import numpy as np
 from .ellipsoids import Ellipsoid
 from .funnel.diagnostics import stage_derivative
 
-__all__ = ["plot_style", "plot_rho", "plot_shadows", "plot_tube", "plot_stage_slice",
+__all__ = ["plot_style", "plot_rho", "plot_equivalent_radius", "plot_shadows", "plot_tube", "plot_stage_slice",
            "plot_region_of_attraction", "plot_certificate_error", "describe_certificate_error", "state_labels"]
 
 _LABELS = {
@@ -92,7 +92,10 @@ def state_labels(source, dims, units=None):
 
 
 def plot_rho(funnels, ax=None, labels=None, log=False, time_scale=1.0, time_label="time t (s)"):
-    """ρ_k versus time for one or several funnels on the same problem.
+    """ρ_k versus time for one or several funnels with the same shapes P_k (the paper's figure).
+
+    Levels of different shapes are different quantities: funnels whose P_k differ (fixed
+    against optimised shapes, say) are compared by :func:`plot_equivalent_radius`.
 
     Parameters
     ----------
@@ -111,17 +114,58 @@ def plot_rho(funnels, ax=None, labels=None, log=False, time_scale=1.0, time_labe
     Returns
     -------
     fig, ax
+
+    Raises
+    ------
+    ValueError
+        If the funnels' shapes differ.
     """
     funnels = [funnels] if hasattr(funnels, "rho") else list(funnels)
+    first = funnels[0].P
+    for funnel in funnels[1:]:
+        if funnel.P.shape != first.shape or not np.allclose(funnel.P, first, rtol=1e-9, atol=0.0):
+            raise ValueError("plot_rho compares levels of the same shapes P_k; these funnels have different shapes "
+                             "(compare them with plot_equivalent_radius)")
+    return _plot_per_knot(funnels, lambda f: f.rho, r"level $\rho_k$ of $\frac{1}{2}\bar{x}^T P_k \bar{x} \leq \rho_k$",
+                          ax, labels, log, time_scale, time_label)
+
+
+def plot_equivalent_radius(funnels, ax=None, labels=None, log=False, time_scale=1.0, time_label="time t (s)"):
+    """The radius of the ball with each slice's volume versus time, for funnels of any shapes.
+
+    :meth:`~edlfunnel.funnel.Funnel.equivalent_radius`: (vol F_k / vol Bⁿ)^{1/n}, in the
+    geometric mean of the state units; the parameters and return value are those of
+    :func:`plot_rho`.
+
+    Parameters
+    ----------
+    funnels : Funnel or sequence of Funnel
+    ax : matplotlib Axes, optional
+    labels : sequence of str, optional
+    log : bool
+    time_scale : float
+    time_label : str
+
+    Returns
+    -------
+    fig, ax
+    """
+    funnels = [funnels] if hasattr(funnels, "rho") else list(funnels)
+    return _plot_per_knot(funnels, lambda f: f.equivalent_radius(), r"equivalent radius $(\mathrm{vol}\,F_k / "
+                          r"\mathrm{vol}\,B^n)^{1/n}$", ax, labels, log, time_scale, time_label)
+
+
+def _plot_per_knot(funnels, values_of, ylabel, ax, labels, log, time_scale, time_label):
     fig, ax = _axes(ax)
     labels = labels or [_LABELS.get(f.method, f.method) for f in funnels]
     styles = {"sampling_sos": "-", "monte_carlo": "--", "linear_ellipsoid": ":"}
     for funnel, label in zip(funnels, labels):
-        ax.plot(time_scale * np.asarray(funnel.t), funnel.rho, styles.get(funnel.method, "-"), label=label, lw=1.8)
+        ax.plot(time_scale * np.asarray(funnel.t), values_of(funnel), styles.get(funnel.method, "-"), label=label,
+                lw=1.8)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel(time_label)
-    ax.set_ylabel(r"level $\rho_k$ of $\frac{1}{2}\bar{x}^T P_k \bar{x} \leq \rho_k$")
+    ax.set_ylabel(ylabel)
     ax.legend()
     return fig, ax
 
@@ -430,8 +474,8 @@ def describe_certificate_error(error, problem=None, time_scale=1.0, time_unit="s
 
 
 def plot_certificate_error(error, problem=None, ax=None, log=True, time_scale=1.0, time_label="time t (s)",
-                           label="certified steps"):
-    """Draw what a failed funnel computation certified: the partial funnel's levels and the failed step.
+                           label="certified steps", size="rho"):
+    """Draw what a failed funnel computation certified: the partial funnel's sizes and the failed step.
 
     Parameters
     ----------
@@ -447,17 +491,24 @@ def plot_certificate_error(error, problem=None, ax=None, log=True, time_scale=1.
     time_label : str
     label : str
         Legend entry of the partial funnel.
+    size : {"rho", "equivalent radius"}
+        What is drawn per knot: the levels (:func:`plot_rho`), or the shape-independent
+        :func:`plot_equivalent_radius`, to draw beside funnels of other shapes.
 
     Returns
     -------
     fig, ax
     """
+    plots = {"rho": (plot_rho, r"level $\rho_k$"), "equivalent radius": (plot_equivalent_radius, "equivalent radius")}
+    if size not in plots:
+        raise ValueError(f"size must be one of {sorted(plots)}, got {size!r}")
+    plot, ylabel = plots[size]
     new_axes = ax is None
     fig, ax = _axes(ax)
     partial = getattr(error, "funnel", None)
     knot = getattr(error, "knot", None)
     if partial is not None:
-        plot_rho(partial, ax=ax, labels=[label], log=log, time_scale=time_scale, time_label=time_label)
+        plot(partial, ax=ax, labels=[label], log=log, time_scale=time_scale, time_label=time_label)
     problem = problem if problem is not None else getattr(partial, "problem", None)
     if knot is not None and problem is not None and knot + 1 < len(problem.t):
         ax.axvspan(time_scale * problem.t[knot], time_scale * problem.t[knot + 1], color="C3", alpha=0.3,
@@ -465,6 +516,6 @@ def plot_certificate_error(error, problem=None, ax=None, log=True, time_scale=1.
         ax.set_xlim(time_scale * problem.t[0], time_scale * problem.t[-1])
     if new_axes:  # on given axes, keep their labels (e.g. plot_rho's)
         ax.set_xlabel(time_label)
-        ax.set_ylabel(r"level $\rho_k$")
+        ax.set_ylabel(ylabel)
     ax.legend()
     return fig, ax

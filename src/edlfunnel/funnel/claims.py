@@ -400,19 +400,18 @@ def claim_problems(funnel, check_guarantee=True):
             problems.append((k, f"{label}: a {'shape-optimised' if certificate.shape is not None else 'fixed-shape'} "
                                 f"certificate in a funnel with shapes={options.shapes!r}"))
             continue
+        start = k
         if optimized:
-            anchor = _window(certificate)
-            if anchor != (k // wrap) * wrap:
-                problems.append((k, f"{label}: the certificate bounds the image of slice {anchor}, but with "
+            start = _window(certificate)
+            if start != (k // wrap) * wrap:
+                problems.append((k, f"{label}: the certificate bounds the image of slice {start}, but with "
                                     f"wrap_steps={wrap} step {k} belongs to the window from knot {(k // wrap) * wrap}"))
                 continue
-        else:
-            for name, stored, level in (("from", certificate.level_from, funnel.rho[k]),
-                                        ("to", certificate.level_to, funnel.rho[k + 1])):
-                if not abs(stored - level) <= LEVEL_RTOL * abs(level):
-                    j = k if name == "from" else k + 1
-                    problems.append((k, f"{label}: the certificate was computed for rho[{j}] = {stored:.6g}, the funnel "
-                                        f"has rho[{j}] = {level:.6g} (a level changed after the solve)"))
+        for j, stored in ((start, certificate.level_from), (k + 1, certificate.level_to)):
+            level = funnel.rho[j]
+            if not abs(stored - level) <= LEVEL_RTOL * abs(level):
+                problems.append((k, f"{label}: the certificate was computed for rho[{j}] = {stored:.6g}, the funnel "
+                                    f"has rho[{j}] = {level:.6g} (a level changed after the solve)"))
         stored = dict(certificate.computed_for)
         if not stored:
             problems.append((k, f"{label}: the certificate records no fingerprint of the data it was computed for"))

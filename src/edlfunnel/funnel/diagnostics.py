@@ -180,7 +180,8 @@ def _step_rows(funnel, k, n_points, refine, compare, rng):
     roundoff = float(np.finfo(float).eps * (steps * substeps) * np.linalg.norm(np.abs(frame) @ np.abs(ref.x[k + 1])))
     measurable = leftover_found > ROUNDOFF_MARGIN * roundoff
     row = dict(knot=k, anchor=anchor, condition=float(np.linalg.cond(funnel.P[k + 1])),
-               model_level=float(certificate.level_to - certificate.remainder),
+               model_level=float((certificate.level_to if certificate.shape is None else certificate.image_level)
+                                 - certificate.remainder),
                tail_bound=tail, tail_found=tail_found, tail_ratio=tail / tail_found if tail_found > 0 else math.nan,
                interval_bound=interval, leftover_found=leftover_found, roundoff=roundoff,
                interval_ratio=interval / leftover_found if measurable else math.nan,

@@ -222,10 +222,14 @@ class StepCertificate:
     knot : int
         k.
     level_from, level_to : float
-        ρ_k (the slice whose image is bounded) and ρ_{k+1} (the certified level), forward;
-        going backward the same meaning holds.
+        The funnel's levels of the two slices the step links, in every funnel: ρ of the
+        slice whose image is bounded (ρ_k; with optimised shapes ρ_a of the window's anchor
+        a) and ρ_{k+1}, the level of the slice the image is certified to lie in (forward
+        and backward alike).
     beta : float
-        The SDP's β (ratio to ρ_k) for the Taylor model, before rounding.
+        The SDP's β for the Taylor model, before rounding: a ratio to ρ_k with fixed
+        shapes; with optimised shapes the identity is written at level 1 (β = 1) and the
+        certified level of the image is ``image_level``.
     residual_bound : float
         Rigorous bound of |β − ĝ − bᵀQ₊b| on the variety (Q₊ the PSD part of Q).
     remainder : float
@@ -261,6 +265,10 @@ class StepCertificate:
     anchor : int, optional
         The knot whose slice's image this certificate bounds, when it spans several steps
         (k + 1 − anchor of them); None means k (one step).
+    image_level : float
+        Shape-optimised steps: λ, the certified level of the image of the anchor's slice in
+        ``shape`` (the slice k + 1 is that set, mapped back, at level 1); NaN for fixed
+        shapes.
     checked : bool
         The certificate passed the solver's fresh-sample check (False for a step kept
         best-effort with ``on_failure="flag"``).
@@ -290,6 +298,7 @@ class StepCertificate:
     rounds: int = 0
     shape: Optional[np.ndarray] = None
     anchor: Optional[int] = None
+    image_level: float = math.nan
     checked: bool = True
     computed_for: Any = field(default_factory=dict)
 
@@ -570,6 +579,24 @@ class Funnel:
         n = self.P.shape[1]
         _, logdet = np.linalg.slogdet(self.P)
         return 0.5 * n * np.log(2.0 * self.rho) - 0.5 * logdet
+
+    def equivalent_radius(self):
+        """Radius of the ball with each slice's volume, shape (N,): (vol F_k / vol Bⁿ)^{1/n} = √(2ρ_k) det(P_k)^{−1/(2n)}.
+
+        A size per knot that does not depend on how a funnel writes its slices as P_k and
+        ρ_k, so it compares funnels of different shapes (fixed and optimised), where ρ
+        cannot; in the geometric mean of the state units.
+
+        Examples
+        --------
+        >>> from edlfunnel.scenarios import random_linear
+        >>> from edlfunnel.funnel import linear_ellipsoid
+        >>> funnel = linear_ellipsoid(random_linear(seed=1, n=2, n_knots=3))
+        >>> semi_axes = np.sqrt(2 * funnel.rho[:, None] / np.linalg.eigvalsh(funnel.P))
+        >>> bool(np.allclose(funnel.equivalent_radius(), np.sqrt(semi_axes.prod(axis=1))))
+        True
+        """
+        return np.exp(self.log_volume() / self.P.shape[1])
 
     def extent(self, direction):
         """Half-width of every slice along a direction: max cᵀx̄ over F_k = √(2ρ_k cᵀP_k⁻¹c), shape (N,).

@@ -312,7 +312,8 @@ def _shape_funnel(problem, options, seed, shapes, records, certificates, failed,
     return Funnel(
         t=problem.t, rho=rho, P=P, reference=problem.reference, method="sampling_sos",
         certified=success and remainder, guarantee=guarantee, success=success, message=message, records=records,
-        certificates=seal([dataclasses.replace(c, checked=bool(records[c.knot + 1]["checked"])) for c in certificates],
+        certificates=seal([dataclasses.replace(c, level_from=float(rho[c.anchor]), level_to=float(rho[c.knot + 1]),
+                                               checked=bool(records[c.knot + 1]["checked"])) for c in certificates],
                           problem, P, rho, options), options=options, seed=seed, timing=timing,
         problem=problem,
     )
@@ -377,10 +378,10 @@ def _shape_outputs(k, anchor, step):
                   rows=sdp.rank, gram_size=sdp.gram_size, solve_time=rounds.solve_time, sdp_solves=rounds.solves,
                   rounds=rounds.rounds, condition=float(np.linalg.cond(step.next_shape)))
     certificate = StepCertificate(
-        knot=k, level_from=1.0, level_to=step.ratio, beta=1.0, residual_bound=checked.bound,
+        knot=k, level_from=math.nan, level_to=math.nan, beta=1.0, residual_bound=checked.bound,
         remainder=step.remainder, gram=solution.gram, basis=sample_set.basis, variety=sample_set.dims,
         interior=step.variety.interior, injective=step.injective, sample_digest=sample_set.digest,
         residual_monomials=sample_set.fit_exponents, samples=sample_set.samples.shape[0], rows=sdp.rank,
         status=solution.status, solve_time=rounds.solve_time, rounds=rounds.rounds, shape=solution.shape,
-        anchor=anchor)
+        anchor=anchor, image_level=step.ratio)
     return record, certificate
