@@ -76,7 +76,7 @@ from typing import Callable
 import numpy as np
 
 from ._checks import PSD_RTOL, as_finite_array
-from .trajectory import Trajectory, rk4_step, rollout
+from .trajectory import Trajectory, rk4_stages, rk4_step, rollout
 
 __all__ = [
     "PathConstraint",
@@ -378,8 +378,38 @@ def dynamics_defects(problem, trajectory):
     return (X[1:] - solution.y[:, -1].reshape(count, n)) / xs
 
 
+class _Tangent:
+    """Values (..., k) with their derivatives (..., k, q) along q inputs: forward-mode differentiation.
+
+    Adds, and multiplies by numbers or by another tangent (product rule), so that
+    :func:`~edlfunnel.trajectory.rk4_stages` differentiates the RK4 step it computes.
+    """
+
+    __array_ufunc__ = None
+
+    def __init__(self, value, derivative):
+        self.value, self.derivative = value, derivative
+
+    def __add__(self, other):
+        return _Tangent(self.value + other.value, self.derivative + other.derivative)
+
+    def __mul__(self, other):
+        if isinstance(other, _Tangent):
+            return _Tangent(self.value * other.value, self.derivative * other.value[..., None]
+                            + self.value[..., None] * other.derivative)
+        return _Tangent(other * self.value, other * self.derivative)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, number):
+        return _Tangent(self.value / number, self.derivative / number)
+
+
 def rk4_step_jacobians(system, x, u, h):
     """RK4 step and its exact derivatives with respect to x, u and h (chain rule).
+
+    The step is :func:`~edlfunnel.trajectory.rk4_stages` itself, run on values carrying
+    their derivatives along (x, u, h).
 
     Parameters
     ----------
@@ -402,39 +432,20 @@ def rk4_step_jacobians(system, x, u, h):
     """
     x = np.asarray(x, float)
     u = np.asarray(u, float)
-    hh = np.asarray(h, float)
-    h1 = hh[..., None]
-    h2 = hh[..., None, None]
-    n = x.shape[-1]
-    eye = np.broadcast_to(np.eye(n), x.shape[:-1] + (n, n))
+    hh = np.broadcast_to(np.asarray(h, float), x.shape[:-1])
+    n, m = x.shape[-1], u.shape[-1]
+    q = n + m + 1  # derivatives along (x, u, h)
+    seed = np.eye(q)
+    state = _Tangent(x, np.broadcast_to(seed[:n], x.shape[:-1] + (n, q)))
+    control = np.broadcast_to(seed[n : n + m], x.shape[:-1] + (m, q))
+    step = _Tangent(hh[..., None], np.broadcast_to(seed[n + m :], x.shape[:-1] + (1, q)))
 
-    def f_jac(xs):
-        a, b, _ = system.jacobians(xs, u)
-        return system.f(xs, u), a, b
+    def derivative(stage, _):
+        A, B, _ = system.jacobians(stage.value, u)
+        return _Tangent(system.f(stage.value, u), A @ stage.derivative + B @ control)
 
-    k1, a1, b1 = f_jac(x)
-    dk1x, dk1u, dk1h = a1, b1, np.zeros_like(k1)
-    x2 = x + 0.5 * h1 * k1
-    k2, a2, b2 = f_jac(x2)
-    dk2x = a2 @ (eye + 0.5 * h2 * dk1x)
-    dk2u = b2 + a2 @ (0.5 * h2 * dk1u)
-    dk2h = np.einsum("...ij,...j->...i", a2, 0.5 * k1 + 0.5 * h1 * dk1h)
-    x3 = x + 0.5 * h1 * k2
-    k3, a3, b3 = f_jac(x3)
-    dk3x = a3 @ (eye + 0.5 * h2 * dk2x)
-    dk3u = b3 + a3 @ (0.5 * h2 * dk2u)
-    dk3h = np.einsum("...ij,...j->...i", a3, 0.5 * k2 + 0.5 * h1 * dk2h)
-    x4 = x + h1 * k3
-    k4, a4, b4 = f_jac(x4)
-    dk4x = a4 @ (eye + h2 * dk3x)
-    dk4u = b4 + a4 @ (h2 * dk3u)
-    dk4h = np.einsum("...ij,...j->...i", a4, k3 + h1 * dk3h)
-    incr = (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
-    x_next = x + h1 * incr
-    A = eye + h2 / 6.0 * (dk1x + 2 * dk2x + 2 * dk3x + dk4x)
-    B = h2 / 6.0 * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
-    c = incr + h1 / 6.0 * (dk1h + 2 * dk2h + 2 * dk3h + dk4h)
-    return x_next, A, B, c
+    x_next = rk4_stages(derivative, state, step)[1]
+    return x_next.value, x_next.derivative[..., :n], x_next.derivative[..., n : n + m], x_next.derivative[..., -1]
 
 
 def _psd_root(matrix, name, size):
