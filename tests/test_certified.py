@@ -72,7 +72,7 @@ def test_a_folding_step_map_is_certified_on_the_whole_slice(matrix, interior_max
                                ef.Ellipsoid(np.array([[matrix]])))
     model = ef.sampling_sos(problem, order=3, remainder=False)
     assert model.guarantee == "Taylor model" and not model.certified and model.success
-    assert model.diagnostics["variety"].iloc[1] == "ball"  # the injectivity proof fails, the ball is certified
+    assert model.diagnostics["variety"].iloc[0] == "ball"  # the injectivity proof fails, the ball is certified
     assert model.rho[1] == pytest.approx(interior_max, rel=1e-3)
     assert model.rho[1] >= 0.5 * (0.5773502691896258 - 0.5773502691896258**3) ** 2
     # The exact unit RK4 step is far from any low-order model on these slices: the
@@ -164,7 +164,7 @@ def test_the_remainder_is_exactly_zero_when_the_order_captures_the_dynamics(rng)
                                ef.Ellipsoid(spd[8]))
     funnel = ef.sampling_sos(problem, order=1)
     assert funnel.certified
-    assert np.all(funnel.diagnostics["remainder"].iloc[1:] == 0.0)
+    assert np.all(funnel.diagnostics["remainder"].iloc[:-1] == 0.0)
     exact = ef.funnel.linear_stage_levels(problem, "discrete")
     np.testing.assert_allclose(funnel.rho, exact, rtol=1e-5)
     assert np.all(funnel.rho >= exact * (1 - 1e-9))

@@ -60,7 +60,7 @@ def test_multiplier_d_does_not_change_the_whitened_funnel():
     # and the solver's tolerance per step.
     problem = dubins(n_knots=11)
     raised, plain = sampling_sos(problem, stage="paper", d=1), sampling_sos(problem, stage="paper", d=0)
-    a, b = raised.to_frame().iloc[1:], plain.to_frame().iloc[1:]
+    a, b = raised.to_frame().iloc[:-1], plain.to_frame().iloc[:-1]
     rounding = np.concatenate([[0.0], np.cumsum((a["residual_bound"] + b["residual_bound"]) / b["beta"] + 2e-7)])
     assert np.all(np.abs(raised.rho - plain.rho) <= plain.rho * rounding)
 
@@ -104,12 +104,12 @@ def test_too_few_samples_are_caught_by_the_fresh_sample_check():
     assert info.value.knot == 0
     flagged = sampling_sos(problem, stage="paper", n_samples=hilbert - 8, max_rounds=0, on_failure="flag")
     assert not flagged.success and not flagged.certified and "failed their check" in flagged.message
-    assert not flagged.diagnostics["checked"].iloc[1:].any()
+    assert not flagged.diagnostics["checked"].iloc[:-1].any()
     # Re-solving with twice the samples repairs the first step, and the larger set is kept.
     repaired = sampling_sos(problem, stage="paper", n_samples=hilbert - 8, max_rounds=1)
     assert repaired.success
-    assert repaired.diagnostics["rounds"].tolist()[1:] == [1, 0, 0, 0, 0]
-    assert (repaired.diagnostics["samples"].iloc[1:] == 2 * (hilbert - 8)).all()
+    assert repaired.diagnostics["rounds"].tolist()[:-1] == [1, 0, 0, 0, 0]
+    assert (repaired.diagnostics["samples"].iloc[:-1] == 2 * (hilbert - 8)).all()
 
 
 def test_results_are_deterministic_and_the_seed_record_repeats_them():
@@ -176,7 +176,7 @@ def test_diagnostics_agree_with_quantities_recomputed_from_the_funnel(method, op
     np.testing.assert_array_equal(frame["knot"], np.arange(11))
     np.testing.assert_array_equal(frame["rho"], funnel.rho)
     np.testing.assert_allclose(frame["log_volume"], _log_volume_from_axes(funnel), rtol=1e-12, atol=1e-12)
-    steps = frame.iloc[1:]
+    steps = frame.iloc[:-1]  # row k: the step k -> k+1
     ratio = funnel.rho[1:] / funnel.rho[:-1]
     if method == "sampling_sos" and options.get("shapes") == "optimized":
         # Level-1 shapes S_k with ρ_k = det(S_k)^(-1/n) and P_k = ρ_k S_k: det P_k = 1.
@@ -387,7 +387,7 @@ def test_a_step_above_max_level_is_flagged_at_its_step_and_the_others_keep_their
     flagged = sampling_sos(problem, max_level=max_level, on_failure="flag")
     assert not flagged.success and not flagged.certified and flagged.guarantee == "exact step"
     checked = flagged.diagnostics["checked"].to_numpy(dtype=bool)
-    assert np.flatnonzero(~checked).tolist() == [k + 1]  # the row of the knot step k certifies
+    assert np.flatnonzero(~checked).tolist() == [k]  # step k on row k
     assert (f"1 step(s) failed their check (first {k} -> {k + 1}: level {free.rho[k + 1]:.3g} exceeds max_level "
             f"{max_level:g}); their levels are best effort") in flagged.message
     assert not flagged.certificates[k].checked and all(c.checked for i, c in enumerate(flagged.certificates) if i != k)

@@ -103,7 +103,7 @@ def test_paper_route_refuses_the_step_whose_check_samples_cannot_span_the_residu
     done = failure.value.funnel
     assert done.n_knots == 3 and done.success and done.guarantee == "first-order condition"
     roots = done.diagnostics["roots_inside"]
-    assert roots.iloc[1] == 0 and roots.iloc[2] > 0
+    assert roots.iloc[0] == 0 and roots.iloc[1] > 0
     # The steps before it are those of a run that stops there (the same draws, in order).
     np.testing.assert_array_equal(done.rho, ef.sampling_sos(nonlinear_in_w.segment(0, 3), **options).rho)
 
@@ -113,7 +113,7 @@ def test_paper_route_certifies_every_step_with_seed_1(nonlinear_in_w):
     # With seed 1 every step's draw spans its residual and passes its check, on the full horizon.
     funnel = ef.sampling_sos(nonlinear_in_w, stage="paper", disturbance_sampling="paper", seed=1)
     assert funnel.success and funnel.guarantee == "first-order condition" and not funnel.certified
-    assert funnel.diagnostics["checked"].iloc[1:].all() and (funnel.diagnostics["roots_inside"].iloc[1:] >= 0).all()
+    assert funnel.diagnostics["checked"].iloc[:-1].all() and (funnel.diagnostics["roots_inside"].iloc[:-1] >= 0).all()
     # What it certifies holds: no point of a slice breaks the Taylor model's stage condition.
     verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=8, pool=200)
     assert verdict.max_margin <= 1e-9
@@ -127,7 +127,7 @@ def test_lifted_and_paper_disturbance_sampling_agree_for_additive_wind():
     # Two different SDPs, each rounded up per step by its own residual bound (~1e-6).
     np.testing.assert_allclose(lifted.rho, paper.rho, rtol=1e-4)
     # Additive wind: the stage is affine in w, there are no interior critical points.
-    assert (paper.diagnostics["affine_in_w"].iloc[1:] == 1).all()
+    assert (paper.diagnostics["affine_in_w"].iloc[:-1] == 1).all()
 
 
 def test_monte_carlo_stays_inside_the_disturbed_funnel(nonlinear_in_w):
@@ -286,5 +286,5 @@ def test_backward_funnel_flags_a_step_that_never_checks_out():
     flagged = ef.sampling_sos(problem, direction="backward", goal=0.05, stage="paper", n_samples=17, max_rounds=0,
                               on_failure="flag")
     assert not flagged.success and not flagged.certified
-    assert not flagged.diagnostics["checked"].iloc[4]  # backward, step 4 -> 5 is reported on row 4
+    assert not flagged.diagnostics["checked"].iloc[4]  # step 4 -> 5 on row 4, as in every funnel
     assert "first 4 -> 5" in flagged.message

@@ -57,7 +57,7 @@ def test_multiplier_and_sampling_sos_agree_on_dubins():
     assert multiplier.success and sampling.success
     np.testing.assert_allclose(multiplier.rho, sampling.rho, rtol=1e-4)
     frame = multiplier.diagnostics
-    assert (frame["gram_size"].iloc[1:] == 10).all() and (frame["rows"].iloc[1:] == 35).all()
+    assert (frame["gram_size"].iloc[:-1] == 10).all() and (frame["rows"].iloc[:-1] == 35).all()
     assert set(multiplier.timing) >= {"total", "solver"}
 
 
@@ -106,20 +106,20 @@ def test_a_step_that_fails_its_identity_check_is_flagged_at_its_step():
 
     problem = dubins(n_knots=11)
     free = multiplier_sos(problem)
-    steps = free.diagnostics.iloc[1:]
+    steps = free.diagnostics.iloc[:-1]
     residuals = steps["residual_max"].to_numpy() / np.maximum(1.0, np.abs(steps["beta"].to_numpy()))
     k = int(np.argmax(residuals))
     tol = float(np.sqrt(residuals[k] * np.max(np.delete(residuals, k))))
     flagged = multiplier_sos(problem, tol=tol, on_failure="flag")
     assert not flagged.success and not flagged.certified and flagged.guarantee == "first-order condition"
     frame = flagged.diagnostics
-    assert np.flatnonzero(~frame["checked"].to_numpy(dtype=bool)).tolist() == [k + 1]
+    assert np.flatnonzero(~frame["checked"].to_numpy(dtype=bool)).tolist() == [k]
     assert f"1 step(s) failed their check: step {k} -> {k + 1}: multiplier certificate not verified" in flagged.message
     # Before it, the free run's levels; at it, the solver's β without the margin that the
     # unverified identity cannot justify.
     np.testing.assert_array_equal(flagged.rho[: k + 1], free.rho[: k + 1])
-    assert flagged.rho[k + 1] == frame["beta"].iloc[k + 1] * flagged.rho[k]
-    np.testing.assert_allclose(free.rho[k + 1], (frame["beta"].iloc[k + 1] + frame["residual_bound"].iloc[k + 1])
+    assert flagged.rho[k + 1] == frame["beta"].iloc[k] * flagged.rho[k]
+    np.testing.assert_allclose(free.rho[k + 1], (frame["beta"].iloc[k] + frame["residual_bound"].iloc[k])
                                * free.rho[k], rtol=1e-12)
     assert np.isnan(flagged.certificates[k].margin) and not flagged.certificates[k].checked
     with pytest.raises(CertificateError, match=rf"^step {k} -> {k + 1}: multiplier certificate not verified") as failure:

@@ -192,15 +192,15 @@ def test_a_step_that_fails_its_check_is_flagged_at_its_step():
     problem = ef.scenarios.dubins(n_knots=11)
     free = ef.sampling_sos(problem, shapes="optimized", max_rounds=0)
     assert free.certified
-    residuals = free.diagnostics["residual_max"].to_numpy()[1:]
+    residuals = free.diagnostics["residual_max"].to_numpy()[:-1]
     k = int(np.argmax(residuals))
     tol = float(np.sqrt(residuals[k] * np.max(np.delete(residuals, k))))
     flagged = ef.sampling_sos(problem, shapes="optimized", max_rounds=0, tol=tol, on_failure="flag")
     assert not flagged.success and not flagged.certified and flagged.guarantee == "exact step"
-    assert np.flatnonzero(~flagged.diagnostics["checked"].to_numpy(dtype=bool)).tolist() == [k + 1]
+    assert np.flatnonzero(~flagged.diagnostics["checked"].to_numpy(dtype=bool)).tolist() == [k]
     assert (f"1 step(s) failed their check (first: step {k} -> {k + 1}: certificate not verified (status optimal, "
             f"fresh-sample residual {residuals[k]:.3g} > tol {tol:g}") in flagged.message
-    assert flagged.diagnostics["residual_max"].iloc[k + 1] == residuals[k]
+    assert flagged.diagnostics["residual_max"].iloc[k] == residuals[k]
     np.testing.assert_array_equal(flagged.rho[: k + 1], free.rho[: k + 1])
     np.testing.assert_array_equal(flagged.P[: k + 1], free.P[: k + 1])
     # The default raises at that step, and hands back the certified steps before it.

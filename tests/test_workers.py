@@ -82,7 +82,7 @@ def test_levels_are_bit_identical_with_and_without_the_worker(shapes):
 
 def test_models_are_evaluated_about_once_per_knot():
     funnel = ef.sampling_sos(ef.scenarios.msl_entry_funnel().segment(0, 40), order=2, workers=1)
-    evaluations = funnel.diagnostics["taylor_models"].to_numpy()[1:]
+    evaluations = funnel.diagnostics["taylor_models"].to_numpy()[:-1]
     assert evaluations.min() >= 1 and evaluations.mean() <= 1.1
 
 

@@ -23,6 +23,7 @@ with :func:`contact` and :func:`radius_ratio` (how tight it is against Monte Car
 every slice).
 """
 
+from . import diagnostics
 from .falsifier import Falsification, falsify, finite_difference_gradient
 from .linear import linear_ellipsoid, linear_stage_levels, linear_stage_ratios
 from .methods import METHODS, compute_funnel

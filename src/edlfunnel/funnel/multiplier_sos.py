@@ -59,7 +59,7 @@ import scipy.sparse as sparse
 from ..polynomials import monomial_exponents, monomial_index, polynomial_product
 from .claims import describe_claim, expected_claim, seal
 from .options import MultiplierSOSOptions, with_overrides
-from .result import CertificateError, Funnel, MultiplierCertificate, empty_record
+from .result import CertificateError, Funnel, MultiplierCertificate, empty_record, last_record
 from ..sampled.sdp import timed_solve
 from .stage import build_stages
 
@@ -309,7 +309,7 @@ def multiplier_sos(problem, options=None, **overrides):
     --------
     >>> from edlfunnel.scenarios import dubins
     >>> funnel = multiplier_sos(dubins(n_knots=3))
-    >>> funnel.guarantee, int(funnel.diagnostics["gram_size"].iloc[1])
+    >>> funnel.guarantee, int(funnel.diagnostics["gram_size"].iloc[0])
     ('first-order condition', 10)
     """
     options = with_overrides(MultiplierSOSOptions, options, overrides)
@@ -334,9 +334,7 @@ def multiplier_sos(problem, options=None, **overrides):
 
     rho = np.empty(N)
     rho[0] = problem.initial_rho()
-    first = empty_record()
-    first.update(status="initial set", checked=True)
-    records, failed, certificates = [first], [], []
+    records, failed, certificates = [], [], []
     solver_time = 0.0
 
     def assemble(until, failed):
@@ -350,7 +348,7 @@ def multiplier_sos(problem, options=None, **overrides):
         return Funnel(
             t=part.t, rho=rho[: until + 1], P=part.P, reference=part.reference, method="multiplier_sos",
             certified=False, guarantee="first-order condition", success=not failed, message=message,
-            records=records[: until + 1], certificates=seal(certificates[:until], part, part.P, rho[: until + 1],
+            records=records[:until] + [last_record("last knot")], certificates=seal(certificates[:until], part, part.P, rho[: until + 1],
                                                             options),
             options=options, timing=timing, problem=part,
         )

@@ -67,13 +67,15 @@ __all__ = ["Funnel", "StepCertificate", "MultiplierCertificate", "CertificateErr
 GUARANTEES = ("exact step", "Taylor model", "first-order condition", "none")
 
 #: Columns of :attr:`Funnel.diagnostics`, the same for every solver (one row per knot).
-#: A step k → k+1 is reported on the row of the knot it certifies (k + 1 going forward,
-#: k going backward); the first (forward) or last (backward) row describes the given set.
+#: Row k holds knot k and the step k → k+1, in every funnel and either direction (as the
+#: certificates, :func:`~.verify.verify` and :func:`~.falsifier.falsify` number steps);
+#: the last row has no step, and says what ends the funnel ("last knot", or "goal").
 DIAGNOSTIC_COLUMNS = {
     "knot": "knot index k",
     "t": "knot time (units of the system)",
     "rho": "level ρ_k",
-    "status": "solver status of the step, or what fixed the level ('initial set', 'goal', 'sampled', 'linearised')",
+    "status": "solver status of the step k → k+1; on the last row 'last knot' or 'goal'; for estimates how ρ_k was "
+              "obtained ('initial set', 'sampled', 'linearised')",
     "checked": "the step's certificate passed its fresh-sample check (SOS solvers)",
     "beta": "the SDP's bound of the model, as a ratio ρ_{k+1} / ρ_k, before rounding",
     "residual_max": "largest fresh-sample residual of the identity",
@@ -634,6 +636,13 @@ class Funnel:
         return (f"Funnel(method={self.method!r}, knots={self.n_knots}, guarantee={self.guarantee!r}, "
                 f"certified={self.certified}, slices={self.slice_meaning!r}, disturbance={self.disturbance_model!r}, "
                 f"success={self.success}, rho_final={self.rho[-1]:.4g})")
+
+
+def last_record(status):
+    """The record of a funnel's last knot, which no step leaves: ``status`` says what ends the funnel."""
+    record = empty_record()
+    record.update(status=status, checked=True)
+    return record
 
 
 def empty_record():

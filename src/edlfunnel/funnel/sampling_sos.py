@@ -68,7 +68,8 @@ from .._threads import single_blas_thread
 from .linear import linear_stage_ratios
 from .options import SamplingSOSOptions, with_overrides
 from .programs import Solve, StepPrograms, StepResult
-from .result import CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure
+from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, last_record,
+                     model_failure)
 from .stage import (PREDICTION_MARGIN, PREDICTION_WINDOW, DiscreteStage, batch_step_models, build_stages,
                     evaluate_step_models, install_step_models, linear_step_maps, step_model_batch)
 from .workers import ModelWorker, default_workers
@@ -472,7 +473,7 @@ def _assemble(problem, options, seed, rho, steps, solves, solve_times, total_tim
                    sdp_solves=int(solves[k]), rounds=step.rounds.rounds, taylor_models=step.taylor_models, **step.newton)
         if np.isfinite(step.remainder) and step.ratio > 0:
             row["remainder_share"] = 1.0 - (outcome.beta if step.ok else outcome.raw_beta) / step.ratio
-        records[k + 1 if forward else k] = row
+        records[k] = row
         certificates.append(StepCertificate(
             knot=k, level_from=float(rho[k]), level_to=float(rho[k + 1]), beta=float(outcome.raw_beta),
             residual_bound=float(outcome.residual_bound), remainder=float(step.remainder), gram=outcome.gram,
@@ -480,9 +481,7 @@ def _assemble(problem, options, seed, rho, steps, solves, solve_times, total_tim
             injective=step.injective, sample_digest=sample_set.digest, residual_monomials=sample_set.fit_exponents,
             samples=outcome.samples, rows=outcome.rows,
             status=outcome.status, solve_time=outcome.solve_time, rounds=step.rounds.rounds, checked=bool(step.ok)))
-    edge = empty_record()
-    edge.update(status="initial set" if forward else "goal", checked=True)
-    records[0 if forward else -1] = edge
+    records[-1] = last_record("last knot" if forward else "goal")
     for k in range(N):
         records[k]["condition"] = float(np.linalg.cond(problem.P[k]))
     failed = [k for k, s in enumerate(steps) if not s.ok]

@@ -68,8 +68,8 @@ from ..taylor_models import linear_image_bound
 from ..sampled.certificate import fresh_sample_check, psd_part
 from ..sampled.ipm import MaxDetSDP, ShapeSolution
 from .claims import describe_claim, expected_claim, seal
-from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure,
-                     shape_sdp_failure)
+from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, last_record,
+                     model_failure, shape_sdp_failure)
 from .programs import Solve, StepPrograms, StepResult
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, iterate_step_models, tail_bound, weighted_norm_bound
 from ..sampled.varieties import FunnelVariety
@@ -275,13 +275,13 @@ def optimized_funnel(problem, options):
                             raise CertificateError(message, knot=k)
                         failed.append(message)
                     shapes[k + 1] = step.next_shape
-                    records[k + 1], certificate = _shape_outputs(k, anchor, step)
+                    records[k], certificate = _shape_outputs(k, anchor, step)
                     certificates.append(certificate)
                     bar.update()
     except CertificateError as error:
         if k > 0:  # hand back the steps that did certify
             error.funnel = _shape_funnel(problem.segment(0, k + 1), options, seed, shapes[: k + 1],
-                                         records[: k + 1], certificates[:k], failed,
+                                         records[:k], certificates[:k], failed,
                                          dict(total=time.perf_counter() - start, solver=solver_time))
         raise
     finally:
@@ -294,15 +294,14 @@ def _shape_funnel(problem, options, seed, shapes, records, certificates, failed,
     """The Funnel of shape-optimised slices S_k (level 1): ρ_k = det(S_k)^(−1/n), P_k = ρ_k S_k."""
     n, N = problem.system.n, problem.n_knots
     remainder = options.bounds_remainder
-    records = list(records)
-    first = empty_record()
-    first.update(status="initial set", checked=True, condition=float(np.linalg.cond(shapes[0])))
-    records[0] = first
+    records = list(records[: N - 1]) + [last_record("last knot")]
+    for k in range(N):
+        records[k]["condition"] = float(np.linalg.cond(shapes[k]))
     rho = np.linalg.det(shapes) ** (-1.0 / n)
     P = shapes * rho[:, None, None]
     guarantee = "exact step" if remainder else "Taylor model"
     success = not failed
-    shares = [r["remainder_share"] for r in records[1:] if np.isfinite(r["remainder_share"])]
+    shares = [r["remainder_share"] for r in records[:-1] if np.isfinite(r["remainder_share"])]
     message = (f"{N - 1} shape-optimised steps certified for "
                f"{'the exact RK4 step' if remainder else f'the order-{options.order} Taylor model only'}"
                + (f", remainder share up to {max(shares):.2g}" if shares else "")
@@ -313,7 +312,7 @@ def _shape_funnel(problem, options, seed, shapes, records, certificates, failed,
         t=problem.t, rho=rho, P=P, reference=problem.reference, method="sampling_sos",
         certified=success and remainder, guarantee=guarantee, success=success, message=message, records=records,
         certificates=seal([dataclasses.replace(c, level_from=float(rho[c.anchor]), level_to=float(rho[c.knot + 1]),
-                                               checked=bool(records[c.knot + 1]["checked"])) for c in certificates],
+                                               checked=bool(records[c.knot]["checked"])) for c in certificates],
                           problem, P, rho, options), options=options, seed=seed, timing=timing,
         problem=problem,
     )
@@ -376,7 +375,7 @@ def _shape_outputs(k, anchor, step):
                   remainder_share=1.0 - model_level / step.ratio, injective=step.injective,
                   variety="ball" if step.variety.interior else "boundary", samples=sample_set.samples.shape[0],
                   rows=sdp.rank, gram_size=sdp.gram_size, solve_time=rounds.solve_time, sdp_solves=rounds.solves,
-                  rounds=rounds.rounds, condition=float(np.linalg.cond(step.next_shape)))
+                  rounds=rounds.rounds)
     certificate = StepCertificate(
         knot=k, level_from=math.nan, level_to=math.nan, beta=1.0, residual_bound=checked.bound,
         remainder=step.remainder, gram=solution.gram, basis=sample_set.basis, variety=sample_set.dims,
