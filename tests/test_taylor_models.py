@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from edlfunnel.taylor_models import TaylorModelSpace, compile_expressions, cos, exp, log, sin, sqrt, tan
+from edlfunnel.taylor_models import FUNCTIONS, TaylorModelSpace, compile_expressions, cos, exp, log, sin, sqrt, tan
 
 
 def box_points(rng, q, count=20_000):
@@ -228,3 +228,39 @@ def test_models_of_two_tables_combine_as_intervals():
     difference = a - b  # the same function, but nothing says the errors are the same
     assert difference.symbols is None
     assert difference.remainder[0] == pytest.approx(a.remainder_bound()[0] + b.remainder_bound()[0])
+
+
+#: A centre inside each elementary function's domain, and the numpy function it must match.
+ELEMENTARY = {"exp": (0.3, np.exp), "log": (1.5, np.log), "sin": (0.7, np.sin), "cos": (0.7, np.cos),
+              "tan": (0.4, np.tan), "sqrt": (1.5, np.sqrt), "sinh": (0.3, np.sinh), "cosh": (0.3, np.cosh),
+              "tanh": (0.3, np.tanh)}
+
+
+def test_every_elementary_function_is_tested():
+    assert set(ELEMENTARY) == set(FUNCTIONS)
+
+
+@pytest.mark.parametrize("name", sorted(ELEMENTARY))
+@pytest.mark.parametrize("order", [2, 3, 4])
+def test_elementary_models_enclose_the_function_with_a_remainder_of_order_r_plus_1(name, order, rng):
+    centre, exact = ELEMENTARY[name]
+    function = FUNCTIONS[name]
+    space = TaylorModelSpace(1, order)
+    points = box_points(rng, 1, count=5_000)
+    remainders = []
+    for radius in (0.1, 0.05, 0.025):
+        model = function(centre + radius * space.variable(0))
+        gap, remainder = encloses(model, lambda p: exact(centre + radius * p[:, 0]), points)
+        assert gap <= remainder * (1 + 1e-12) + 1e-15
+        remainders.append(remainder)
+    # Lagrange: ε ≈ sup|f^{(R+1)}| B^{R+1} / (R+1)!, so halving B divides it by about 2^{R+1}.
+    ratios = np.array(remainders[:-1]) / np.array(remainders[1:]) / 2.0 ** (order + 1)
+    assert np.all((ratios > 0.8) & (ratios < 1.3)), ratios
+
+
+@pytest.mark.parametrize("name", sorted(ELEMENTARY))
+def test_elementary_functions_pass_numbers_to_numpy(name):
+    centre, exact = ELEMENTARY[name]
+    values = np.array([centre, 1.1 * centre])
+    assert FUNCTIONS[name](centre) == exact(centre)
+    np.testing.assert_array_equal(FUNCTIONS[name](values), exact(values))

@@ -839,45 +839,81 @@ def _positive(lo, hi):
     return lo > 0
 
 
-def exp(model):
-    """exp of a Taylor model (or of a number).
+_ELEMENTARY_SECTIONS = """
 
     Parameters
     ----------
     model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.exp`.
+        {argument}
 
     Returns
     -------
     TaylorModel, float or ndarray
-        Of the same kind as ``model``.
+        Of the same kind as ``model``{returns}.
     """
-    if not isinstance(model, TaylorModel):
-        return np.exp(model)
+
+
+def _elementary(numeric, argument="", returns=""):
+    """Make a function of Taylor models also take numbers, and complete its docstring.
+
+    The decorated function computes f of a :class:`TaylorModel`; the result also passes a
+    number or an array to ``numeric``, and its docstring is the decorated one's summary
+    followed by the Parameters and Returns sections every such function shares.
+
+    Parameters
+    ----------
+    numeric : callable
+        The numpy function f, for numbers and arrays.
+    argument : str, optional
+        What the argument is, before "a number or array is passed to …" (e.g. its unit).
+    returns : str, optional
+        What the result is besides being of the argument's kind, after a semicolon.
+
+    Returns
+    -------
+    callable
+        A decorator.
+    """
+    passed = f"is passed to :func:`numpy.{numeric.__name__}`."
+    argument = f"{argument}; a number or array {passed}" if argument else f"A number or array {passed}"
+    returns = f"; {returns}" if returns else ""
+
+    def decorate(taylor):
+        @functools.wraps(taylor)
+        def function(model):
+            if not isinstance(model, TaylorModel):
+                return numeric(model)
+            return taylor(model)
+
+        function.__doc__ = taylor.__doc__ + _ELEMENTARY_SECTIONS.format(argument=argument, returns=returns)
+        return function
+
+    return decorate
+
+
+@_elementary(np.exp)
+def exp(model):
+    """exp of a Taylor model (or of a number)."""
     return _univariate(model, lambda c, r: [np.exp(c)] * (r + 1), lambda lo, hi, j: np.exp(hi))
 
 
+@_elementary(np.log, returns="a model whose range reaches 0 gets an infinite remainder")
 def log(model):
-    """Natural log of a Taylor model (its range must be positive for a finite remainder).
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.log`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``; a model whose range reaches 0 gets an infinite
-        remainder.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.log(model)
-
+    """Natural log of a Taylor model (its range must be positive for a finite remainder)."""
     def derivatives(c, r):
         return [np.log(c)] + [(-1) ** (i - 1) * math.factorial(i - 1) / c**i for i in range(1, r + 1)]
 
     return _univariate(model, derivatives, lambda lo, hi, j: math.factorial(j - 1) / lo**j, _positive, "log")
+
+
+def _trig(model, cosine):
+    """sin (``cosine`` 0) or cos (``cosine`` 1) of a Taylor model: cos is sin a quarter period on."""
+    def derivatives(c, r):
+        # The derivatives of sin cycle through sin, cos, −sin, −cos; those of cos start one later.
+        cycle = (np.sin(c), np.cos(c), -np.sin(c), -np.cos(c))
+        return [cycle[(i + cosine) % 4] for i in range(r + 1)]
+
+    return _univariate(model, derivatives, lambda lo, hi, j: _trig_bound(cosine, lo, hi, j))
 
 
 def _trig_bound(cosine, lo, hi, j):
@@ -888,61 +924,21 @@ def _trig_bound(cosine, lo, hi, j):
     return np.minimum(1.0, np.abs(phase(center)) + radius)
 
 
+@_elementary(np.sin, "Argument in rad")
 def sin(model):
-    """sin of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        Argument in rad; a number or array is passed to :func:`numpy.sin`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.sin(model)
-    return _univariate(model, lambda c, r: [(np.sin(c), np.cos(c), -np.sin(c), -np.cos(c))[i % 4]
-                                            for i in range(r + 1)],
-                       lambda lo, hi, j: _trig_bound(0, lo, hi, j))
+    """sin of a Taylor model."""
+    return _trig(model, 0)
 
 
+@_elementary(np.cos, "Argument in rad")
 def cos(model):
-    """cos of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        Argument in rad; a number or array is passed to :func:`numpy.cos`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.cos(model)
-    return _univariate(model, lambda c, r: [(np.cos(c), -np.sin(c), -np.cos(c), np.sin(c))[i % 4]
-                                            for i in range(r + 1)],
-                       lambda lo, hi, j: _trig_bound(1, lo, hi, j))
+    """cos of a Taylor model."""
+    return _trig(model, 1)
 
 
+@_elementary(np.tan, "Argument in rad")
 def tan(model):
-    """tan = sin / cos of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        Argument in rad; a number or array is passed to :func:`numpy.tan`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.tan(model)
+    """tan = sin / cos of a Taylor model."""
     return sin(model) * reciprocal(cos(model))
 
 
@@ -973,75 +969,27 @@ def _power(model, exponent):
                        _positive, f"x**{exponent:g}")
 
 
+@_elementary(np.sqrt)
 def sqrt(model):
-    """Square root of a Taylor model (the range must be positive for a finite remainder).
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.sqrt`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.sqrt(model)
+    """Square root of a Taylor model (the range must be positive for a finite remainder)."""
     return _power(model, 0.5)
 
 
+@_elementary(np.sinh)
 def sinh(model):
-    """sinh = (eˣ − e⁻ˣ) / 2 of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.sinh`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.sinh(model)
+    """sinh = (eˣ − e⁻ˣ) / 2 of a Taylor model."""
     return (exp(model) - exp(-model)) * 0.5
 
 
+@_elementary(np.cosh)
 def cosh(model):
-    """cosh = (eˣ + e⁻ˣ) / 2 of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.cosh`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.cosh(model)
+    """cosh = (eˣ + e⁻ˣ) / 2 of a Taylor model."""
     return (exp(model) + exp(-model)) * 0.5
 
 
+@_elementary(np.tanh)
 def tanh(model):
-    """tanh = sinh / cosh of a Taylor model.
-
-    Parameters
-    ----------
-    model : TaylorModel, float or ndarray
-        A number or array is passed to :func:`numpy.tanh`.
-
-    Returns
-    -------
-    TaylorModel, float or ndarray
-        Of the same kind as ``model``.
-    """
-    if not isinstance(model, TaylorModel):
-        return np.tanh(model)
+    """tanh = sinh / cosh of a Taylor model."""
     return sinh(model) * reciprocal(cosh(model))
 
 
