@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from edlfunnel.sampled.certificate import SampleSet, gram_form
-from edlfunnel.sampled.ipm import RankOneSDP
+from edlfunnel.sampled.ipm import MaxDetSDP, RankOneSDP
 from edlfunnel.sampled.sdp import GramSDP, independent_rows
 from edlfunnel.sampled.varieties import SphereProduct
 from edlfunnel.polynomials import evaluate_basis, monomial_exponents
@@ -77,9 +77,22 @@ def test_a_sum_of_squares_is_certified_at_its_true_bound(make, rng):
     assert make(blocks).solve(-p).beta == pytest.approx(0.0, abs=1e-6)
 
 
-def test_bad_options_are_named():
+@pytest.mark.parametrize("solver", [RankOneSDP, MaxDetSDP])
+def test_bad_options_are_named(solver):
     blocks = [np.eye(3)]
     with pytest.raises(ValueError, match="max_iter"):
-        RankOneSDP(blocks, max_iter=0)
+        solver(blocks, max_iter=0)
     with pytest.raises(ValueError, match="tol"):
-        RankOneSDP(blocks, tol=-1.0)
+        solver(blocks, tol=-1.0)
+
+
+@pytest.mark.parametrize("solver", [RankOneSDP, MaxDetSDP])
+def test_both_solvers_restrict_the_blocks_to_the_imposed_rows(solver, rng):
+    points = rng.standard_normal((12, 2))
+    blocks = [evaluate_basis(points, monomial_exponents(2, 1), "monomial"), points[:, :1] ** 2]
+    rows = np.array([0, 3, 5, 7])
+    program = solver(np.asarray(blocks[0]), rows=rows)
+    np.testing.assert_array_equal(program.blocks[0], blocks[0][rows])
+    program = solver(blocks)
+    np.testing.assert_array_equal(program.rows, independent_rows(blocks))
+    assert program.sizes == [3, 1] and program.gram_size == 4 and program.rank == program.rows.size

@@ -89,7 +89,58 @@ def _sym(M):
     return 0.5 * (M + M.T)
 
 
-class RankOneSDP:
+class _SampledGramProgram:
+    """The basis blocks of a sampled Gram SDP at its imposed samples, and the solver's tolerances.
+
+    What :class:`RankOneSDP` and :class:`MaxDetSDP` both set up: the arguments checked,
+    the rows chosen and every block restricted to them.
+
+    Parameters
+    ----------
+    blocks : ndarray or sequence of ndarray, shape (M, G_b)
+        The basis blocks at M samples (one array is one block).
+    rows : ndarray of int or None
+        The samples to impose; None for :func:`~.sdp.independent_rows` of the blocks.
+    tol : float
+        Positive and finite.
+    max_iter : int
+        At least 1.
+
+    Attributes
+    ----------
+    rows : ndarray of int, shape (m,)
+    blocks : list of ndarray, shape (m, G_b)
+        The blocks at the imposed rows.
+    rank : int
+        m.
+    n_samples : int
+        M.
+    sizes : list of int
+        G_b.
+    gram_size : int
+        Σ_b G_b.
+    tol : float
+    max_iter : int
+    """
+
+    def __init__(self, blocks, rows, tol, max_iter):
+        if isinstance(blocks, np.ndarray):
+            blocks = [blocks]
+        if not (np.isfinite(tol) and tol > 0):
+            raise ValueError(f"tol must be positive and finite, got {tol}")
+        if int(max_iter) != max_iter or max_iter < 1:
+            raise ValueError(f"max_iter must be an integer >= 1, got {max_iter}")
+        blocks = [np.asarray(b, dtype=float) for b in blocks]
+        self.rows = independent_rows(blocks) if rows is None else np.asarray(rows, dtype=int)
+        self.blocks = [b[self.rows] for b in blocks]
+        self.rank = self.rows.size
+        self.n_samples = blocks[0].shape[0]
+        self.sizes = [b.shape[1] for b in self.blocks]
+        self.gram_size = sum(self.sizes)
+        self.tol, self.max_iter = float(tol), int(max_iter)
+
+
+class RankOneSDP(_SampledGramProgram):
     """Solve the sampled Gram SDP above for many right-hand sides g.
 
     Parameters
@@ -115,20 +166,7 @@ class RankOneSDP:
     """
 
     def __init__(self, blocks, rows=None, tol=1e-7, max_iter=60):
-        if isinstance(blocks, np.ndarray):
-            blocks = [blocks]
-        if not (np.isfinite(tol) and tol > 0):
-            raise ValueError(f"tol must be positive and finite, got {tol}")
-        if int(max_iter) != max_iter or max_iter < 1:
-            raise ValueError(f"max_iter must be an integer >= 1, got {max_iter}")
-        blocks = [np.asarray(b, dtype=float) for b in blocks]
-        self.rows = independent_rows(blocks) if rows is None else np.asarray(rows, dtype=int)
-        self.blocks = [b[self.rows] for b in blocks]
-        self.rank = self.rows.size
-        self.n_samples = blocks[0].shape[0]
-        self.sizes = [b.shape[1] for b in self.blocks]
-        self.gram_size = sum(self.sizes)
-        self.tol, self.max_iter = float(tol), int(max_iter)
+        super().__init__(blocks, rows, tol, max_iter)
         self.iterations = 0
 
     def solve(self, g_values, start=None):
@@ -297,7 +335,7 @@ class ShapeSolution:
     mu: float = None
 
 
-class MaxDetSDP:
+class MaxDetSDP(_SampledGramProgram):
     r"""Solve the shape-optimised Gram SDP: the largest log det of a shape whose level-1 set holds the samples.
 
     .. math::
@@ -348,19 +386,7 @@ class MaxDetSDP:
     """
 
     def __init__(self, blocks, rows=None, tol=1e-5, max_iter=200):
-        if isinstance(blocks, np.ndarray):
-            blocks = [blocks]
-        if not (np.isfinite(tol) and tol > 0):
-            raise ValueError(f"tol must be positive and finite, got {tol}")
-        if int(max_iter) != max_iter or max_iter < 1:
-            raise ValueError(f"max_iter must be an integer >= 1, got {max_iter}")
-        blocks = [np.asarray(b, dtype=float) for b in blocks]
-        self.rows = independent_rows(blocks) if rows is None else np.asarray(rows, dtype=int)
-        self.blocks = [b[self.rows] for b in blocks]
-        self.rank = self.rows.size
-        self.sizes = [b.shape[1] for b in self.blocks]
-        self.gram_size = sum(self.sizes)
-        self.tol, self.max_iter = float(tol), int(max_iter)
+        super().__init__(blocks, rows, tol, max_iter)
 
     def solve(self, forms, start=None):
         """Maximise log det X for the forms G_i at all M samples, shape (M, n, n).
