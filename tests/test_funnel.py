@@ -320,6 +320,22 @@ def test_funnel_problem_rejects_bad_input():
         Ellipsoid(np.zeros((0, 0)))
 
 
+@pytest.mark.parametrize("name, value, error, message", [
+    ("initial_set", "not a set", TypeError, "initial_set must be an Ellipsoid"),
+    ("initial_set", Ellipsoid(np.eye(2)), ValueError, "initial_set must have dimension 3, got 2"),
+    ("initial_set", Ellipsoid(np.eye(3), np.ones(3)), ValueError, r"initial_set must be centred at 0 \(it is a set"),
+    ("disturbance_set", None, ValueError, "the system has 2 disturbances: disturbance_set is required"),
+    ("disturbance_set", "not a set", TypeError, "disturbance_set must be an Ellipsoid"),
+    ("disturbance_set", Ellipsoid(np.eye(3)), ValueError, "disturbance_set must have dimension 2, got 3"),
+    ("disturbance_set", Ellipsoid(np.eye(2), np.ones(2)), ValueError,
+     r"disturbance_set must be centred at 0 \(w = 0 is nominal\)"),
+])
+def test_funnel_problem_names_a_bad_set(name, value, error, message):
+    good = dubins(n_knots=6, wind=0.1)
+    with pytest.raises(error, match=message):
+        dataclasses.replace(good, **{name: value})
+
+
 def test_a_non_positive_level_raises_with_the_knot():
     # x' = u, u = -50 x: over a 0.1 s step the first-order bound is rho_k (1 - 2 * 50 * 0.1) < 0.
     system = ef.System.linear(np.zeros((1, 1)), np.ones((1, 1)))

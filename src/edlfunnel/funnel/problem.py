@@ -65,22 +65,12 @@ class FunnelProblem:
             )
         P = as_positive_definite_stack(self.P, "P", N, n)
         K = as_finite_array(self.K, "K", shape=(N, m, n))
-        if not isinstance(self.initial_set, Ellipsoid):
-            raise TypeError("initial_set must be an Ellipsoid")
-        if self.initial_set.dim != n:
-            raise ValueError(f"initial_set must have dimension {n}, got {self.initial_set.dim}")
-        if np.any(self.initial_set.center != 0):
-            raise ValueError("initial_set must be centred at 0 (it is a set of deviations from x*_1)")
+        _check_centred_ellipsoid(self.initial_set, "initial_set", n, "it is a set of deviations from x*_1")
         p = self.system.p
         if self.disturbance_set is None and p > 0:
             raise ValueError(f"the system has {p} disturbances: disturbance_set is required")
         if self.disturbance_set is not None:
-            if not isinstance(self.disturbance_set, Ellipsoid):
-                raise TypeError("disturbance_set must be an Ellipsoid")
-            if self.disturbance_set.dim != p:
-                raise ValueError(f"disturbance_set must have dimension {p}, got {self.disturbance_set.dim}")
-            if np.any(self.disturbance_set.center != 0):
-                raise ValueError("disturbance_set must be centred at 0 (w = 0 is nominal)")
+            _check_centred_ellipsoid(self.disturbance_set, "disturbance_set", p, "w = 0 is nominal")
         for name, value in (("P", P), ("K", K)):
             object.__setattr__(self, name, read_only(value))
 
@@ -133,3 +123,32 @@ class FunnelProblem:
         ref = self.reference
         return dataclasses.replace(self, reference=Trajectory(ref.t[start:stop], ref.x[start:stop], ref.u[start:stop]),
                                    P=self.P[start:stop], K=self.K[start:stop])
+
+
+def _check_centred_ellipsoid(value, name, dim, why_centred):
+    """Raise unless ``value`` is an :class:`Ellipsoid` of dimension ``dim`` centred at 0.
+
+    Parameters
+    ----------
+    value : object
+        The argument to check.
+    name : str
+        Its name, for the messages.
+    dim : int
+        The dimension it must have.
+    why_centred : str
+        Why it must be centred at 0, for the message.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not an Ellipsoid.
+    ValueError
+        If its dimension is not ``dim`` or its centre is not 0.
+    """
+    if not isinstance(value, Ellipsoid):
+        raise TypeError(f"{name} must be an Ellipsoid")
+    if value.dim != dim:
+        raise ValueError(f"{name} must have dimension {dim}, got {value.dim}")
+    if np.any(value.center != 0):
+        raise ValueError(f"{name} must be centred at 0 ({why_centred})")

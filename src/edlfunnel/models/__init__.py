@@ -1,5 +1,6 @@
 """Dynamical models: the Dubins car and the Mars entry vehicle (Vinh's equations, MSL, atmosphere)."""
 
+from . import atmosphere
 from .atmosphere import (
     MARS_BIEXPONENTIAL,
     MARS_EXPONENTIAL,
@@ -36,12 +37,7 @@ __all__ = [
     "longitude_latitude",
     "slice_footprint",
     "validate_entry_state",
-    "ExponentialAtmosphere",
-    "BiExponentialAtmosphere",
-    "MARS_EXPONENTIAL",
-    "MARS_BIEXPONENTIAL",
-    "glenn_mars_density",
-    "fit_biexponential",
+    *atmosphere.__all__,  # every atmosphere name is a model name
     "Planet",
     "MARS",
     "Vehicle",
