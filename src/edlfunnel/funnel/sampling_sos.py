@@ -184,69 +184,89 @@ def sampling_sos(problem, options=None, **overrides):
         return _fixed_shape_funnel(problem, options)
 
 
+class _FixedShapeSteps:
+    """What the forward and the backward driver share: one funnel's stages, programs, levels and steps."""
+
+    def __init__(self, problem, options, rng):
+        self.problem, self.options = problem, options
+        self.stages = build_stages(problem, options.stage, options.order, options.bounds_remainder, options.substeps)
+        degree = math.ceil(self.stages[0].degree / 2) + options.d
+        self.programs = _step_programs(problem, options, degree, rng)
+        N = problem.n_knots
+        self.solves, self.solve_times = np.zeros(N - 1, dtype=int), np.zeros(N - 1)
+        self.rho, self.steps = np.empty(N), [None] * (N - 1)
+
+    def step(self, k, rho_k):
+        """Certify step k at level ρ_k, counting its solves."""
+        result = _certify_step(self.stages[k], rho_k, self.programs, self.options)
+        if result.rounds is not None:
+            self.solves[k] += result.rounds.solves
+            self.solve_times[k] += result.rounds.solve_time
+        return dataclasses.replace(result, taylor_models=getattr(self.stages[k], "evaluations", math.nan))
+
+
+def _forward_levels(run, start, bar):
+    """ρ_0 from the initial set, then every ρ_{k+1} from ρ_k (the paper's Algorithm 1)."""
+    problem, options, stages = run.problem, run.options, run.stages
+    run.rho[0] = problem.initial_rho() if options.initial_level is None else options.initial_level
+    discrete = isinstance(stages[0], DiscreteStage)
+    parallel = discrete and (default_workers() if options.workers is None else options.workers) > 1
+    with ModelWorker(functools.partial(batch_step_models, problem), parallel) as worker:
+        predictor = _LevelPredictor(problem, stages, run.rho[0], worker) if discrete else None
+        for k in range(problem.n_knots - 1):
+            check_time_limit(k, options, start)
+            if predictor is not None:
+                predictor.prepare(k, run.rho[k])
+            run.steps[k] = result = run.step(k, run.rho[k])
+            _accept(k, result, options)
+            run.rho[k + 1] = result.ratio * run.rho[k]
+            bar.update()
+
+
+def _backward_levels(run, start, bar):
+    """ρ_N from the goal, then every ρ_k, the largest whose certified image fits in ρ_{k+1}."""
+    options = run.options
+    run.rho[-1] = goal_level(run.problem, options.goal)
+    for k in range(run.problem.n_knots - 2, -1, -1):
+        check_time_limit(k, options, start)
+        try:
+            run.rho[k], run.steps[k] = _largest_level(lambda r, k=k: run.step(k, r), run.rho[k + 1],
+                                                      options.backward_rtol, k)
+        except CertificateError:
+            if options.on_failure == "raise":
+                raise
+            # No level checks out: the largest whose (unchecked) step reaches ρ_{k+1},
+            # flagged as the forward steps are (best effort).
+            run.rho[k], run.steps[k] = _largest_level(lambda r, k=k: run.step(k, r), run.rho[k + 1],
+                                                      options.backward_rtol, k, checked=False)
+        _accept(k, run.steps[k], options)
+        bar.update()
+
+
 def _fixed_shape_funnel(problem, options):
     """The greedy funnel with the problem's shapes (the paper's method), forward or backward."""
     start = time.perf_counter()
     rng, seed = random_start(options.seed)
-    stages = build_stages(problem, options.stage, options.order, options.bounds_remainder, options.substeps)
-    degree = math.ceil(stages[0].degree / 2) + options.d
-    programs = _step_programs(problem, options, degree, rng)
-    N = problem.n_knots
-    solves, solve_times = np.zeros(N - 1, dtype=int), np.zeros(N - 1)
-
-    def step(k, rho_k):
-        result = _certify_step(stages[k], rho_k, programs, options)
-        if result.rounds is not None:
-            solves[k] += result.rounds.solves
-            solve_times[k] += result.rounds.solve_time
-        return dataclasses.replace(result, taylor_models=getattr(stages[k], "evaluations", math.nan))
-
-    rho = np.empty(N)
-    steps = [None] * (N - 1)
-    bar = progress_bar(total=N - 1, description="sampling SOS", progress=options.progress)
+    run = _FixedShapeSteps(problem, options, rng)
     forward = options.direction == "forward"
+    N = problem.n_knots
+    bar = progress_bar(total=N - 1, description="sampling SOS", progress=options.progress)
     try:
-        if forward:
-            rho[0] = problem.initial_rho() if options.initial_level is None else options.initial_level
-            discrete = isinstance(stages[0], DiscreteStage)
-            parallel = discrete and (default_workers() if options.workers is None else options.workers) > 1
-            with ModelWorker(functools.partial(batch_step_models, problem), parallel) as worker:
-                predictor = _LevelPredictor(problem, stages, rho[0], worker) if discrete else None
-                for k in range(N - 1):
-                    check_time_limit(k, options, start)
-                    if predictor is not None:
-                        predictor.prepare(k, rho[k])
-                    steps[k] = result = step(k, rho[k])
-                    _accept(k, result, options)
-                    rho[k + 1] = result.ratio * rho[k]
-                    bar.update()
-        else:
-            rho[-1] = goal_level(problem, options.goal)
-            for k in range(N - 2, -1, -1):
-                check_time_limit(k, options, start)
-                try:
-                    rho[k], steps[k] = _largest_level(lambda r, k=k: step(k, r), rho[k + 1], options.backward_rtol, k)
-                except CertificateError:
-                    if options.on_failure == "raise":
-                        raise
-                    # No level checks out: the largest whose (unchecked) step reaches ρ_{k+1},
-                    # flagged as the forward steps are (best effort).
-                    rho[k], steps[k] = _largest_level(lambda r, k=k: step(k, r), rho[k + 1], options.backward_rtol,
-                                                      k, checked=False)
-                _accept(k, steps[k], options)
-                bar.update()
+        (_forward_levels if forward else _backward_levels)(run, start, bar)
     except CertificateError as error:
         # Hand back what did certify: the steps before the failing one (after it, backward).
         k = error.knot
         done = slice(0, k) if forward else slice(k + 1, N - 1)
         if k is not None and done.stop > done.start:
             knots = slice(0, k + 1) if forward else slice(k + 1, N)
-            error.funnel = _assemble(problem.segment(knots.start, knots.stop), options, seed, rho[knots], steps[done],
-                                     solves[done], solve_times[done], time.perf_counter() - start)
+            error.funnel = _assemble(problem.segment(knots.start, knots.stop), options, seed, run.rho[knots],
+                                     run.steps[done], run.solves[done], run.solve_times[done],
+                                     time.perf_counter() - start)
         raise
     finally:
         bar.close()
-    return _assemble(problem, options, seed, rho, steps, solves, solve_times, time.perf_counter() - start)
+    return _assemble(problem, options, seed, run.rho, run.steps, run.solves, run.solve_times,
+                     time.perf_counter() - start)
 
 
 def _certify_step(stage, rho_k, programs, options):
