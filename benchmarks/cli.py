@@ -58,7 +58,7 @@ def _run_sections(sections, quick, seed, out):
         run = timed_solve("sampling_sos", scenario("dubins"), seed=seed, progress=False)
         done("per_knot", per_knot_table(run), "Dubins per knot against pydrake")
     if "monte_carlo" in sections:
-        table, _ = monte_carlo_table("entry", n_samples=20_000 if quick else 1_000_000, seed=seed)
+        table, _ = monte_carlo_table("entry", n_trajectories=20_000 if quick else 1_000_000, seed=seed)
         done("monte_carlo", table, "Monte Carlo in-process against a LocalCluster")
     if "scaling" in sections:
         table = scaling_table(dims=range(2, 6) if quick else range(2, 8), n_knots=4 if quick else 6, seed=seed)

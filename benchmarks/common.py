@@ -142,8 +142,9 @@ def timed_solve(method, problem, **options):
     (4, None, True)
     """
     warm = dict(options)  # the warm-up: a slice of WARM_UP_KNOTS knots, or N − 1 if fewer
-    if "n_samples" in warm:
-        warm["n_samples"] = min(int(warm["n_samples"]), 10)
+    for count in ("n_samples", "n_trajectories"):  # SOS samples, Monte Carlo trajectories
+        if count in warm:
+            warm[count] = min(int(warm[count]), 10)
     # At most N − 1 knots, so that a short problem is not solved twice in full.
     warm_knots = min(WARM_UP_KNOTS, max(2, problem.n_knots - 1))
     if warm.get("wrap_steps") is not None:

@@ -32,8 +32,8 @@ def _method_row(problem_name, key, run, mc=None, note=""):
     funnel = run.funnel
     if funnel is None:
         return row
-    if "solver" in funnel.timing:
-        row.update(solver_s=funnel.timing["solver"], solver_share=funnel.timing["solver"] / funnel.timing["total"])
+    # Every funnel's timing has the same keys (TIMING_KEYS): 0.0 s in the solver for a method without one.
+    row.update(solver_s=funnel.timing["solver"], solver_share=funnel.timing["solver"] / funnel.timing["total"])
     row.update(gram_size=as_int(column_max(funnel, "gram_size")), rows=as_int(column_max(funnel, "rows")),
                rho_final=float(funnel.rho[-1]), certified=funnel.certified, guarantee=funnel.guarantee)
     if mc is not None:
@@ -44,7 +44,7 @@ def _method_row(problem_name, key, run, mc=None, note=""):
 def _method_note(key, order, kwargs, solved_knots, problem_knots):
     """What a row's method ran with: the Taylor order in effect, the sample count, a partial horizon."""
     if key == "monte_carlo":
-        parts = [f"{kwargs['n_samples']} trajectories"]
+        parts = [f"{kwargs['n_trajectories']} trajectories"]
     elif key == "linear_ellipsoid":
         parts = ["an estimate, not a bound"]
     else:
@@ -107,7 +107,7 @@ def benchmark_problem(name, problem, *, methods=tuple(BENCH_METHODS), n_monte_ca
     # Monte Carlo first: every level is compared with its envelope.
     for key in sorted(methods, key=lambda k: k != "monte_carlo"):
         part = problem.segment(0, min(int(knots.get(key, problem.n_knots)), problem.n_knots))
-        bench_options = {"monte_carlo": dict(n_samples=n_monte_carlo, seed=seed)}.get(
+        bench_options = {"monte_carlo": dict(n_trajectories=n_monte_carlo, seed=seed)}.get(
             key, {"seed": seed} if key.startswith("sampling_sos") else {})
         method, kwargs, order = method_options(key, part, **{**bench_options, **options.get(key, {})})
         runs[key] = timed_solve(method, part, **kwargs)

@@ -13,7 +13,7 @@ from .common import WARM_UP_KNOTS, scenario, timed_solve
 
 __all__ = ["MONTE_CARLO_COLUMNS", "monte_carlo_table"]
 
-MONTE_CARLO_COLUMNS = ["problem", "knots", "n_samples", "where", "wall_s", "startup_s", "ratio", "identical"]
+MONTE_CARLO_COLUMNS = ["problem", "knots", "n_trajectories", "where", "wall_s", "startup_s", "ratio", "identical"]
 """Columns of the Monte Carlo scale-out table: ratio = wall_s / in-process wall_s; identical: the same
 levels and the same attaining samples as in-process; startup_s the cluster's start (not in wall_s)."""
 
@@ -25,7 +25,7 @@ def _same_envelope(a, b):
     return bool(np.array_equal(a.rho, b.rho) and np.array_equal(argmax_a, argmax_b))
 
 
-def monte_carlo_table(name="entry", n_samples=1_000_000, n_workers=2, seed=0, n_knots=None):
+def monte_carlo_table(name="entry", n_trajectories=1_000_000, n_workers=2, seed=0, n_knots=None):
     """Monte Carlo in-process against a Dask ``LocalCluster`` of ``n_workers`` single-threaded workers.
 
     Both runs are warmed up first (the cluster on a short slice, so that its workers have
@@ -36,7 +36,7 @@ def monte_carlo_table(name="entry", n_samples=1_000_000, n_workers=2, seed=0, n_
     ----------
     name : str
         A key of :data:`~benchmarks.common.SCENARIOS`.
-    n_samples : int
+    n_trajectories : int
         Trajectories.
     n_workers : int
         Worker processes of the cluster.
@@ -58,7 +58,7 @@ def monte_carlo_table(name="entry", n_samples=1_000_000, n_workers=2, seed=0, n_
     from edlfunnel.funnel.monte_carlo import worker_config
 
     problem = scenario(name, n_knots)
-    kwargs = dict(n_samples=int(n_samples), seed=seed, keep_trajectories=False, progress=False)
+    kwargs = dict(n_trajectories=int(n_trajectories), seed=seed, keep_trajectories=False, progress=False)
     local = timed_solve("monte_carlo", problem, **kwargs)
     start = time.perf_counter()
     with dask.config.set(worker_config()), \
@@ -66,12 +66,12 @@ def monte_carlo_table(name="entry", n_samples=1_000_000, n_workers=2, seed=0, n_
                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         startup = time.perf_counter() - start
         # Two tasks per worker, so that every worker has unpickled and compiled the system.
-        monte_carlo(problem.segment(0, min(WARM_UP_KNOTS, problem.n_knots)), n_samples=2 * n_workers * BLOCK_SIZE,
+        monte_carlo(problem.segment(0, min(WARM_UP_KNOTS, problem.n_knots)), n_trajectories=2 * n_workers * BLOCK_SIZE,
                     seed=seed, client=client, keep_trajectories=False, progress=False)
         remote = timed_solve("monte_carlo", problem, client=client, **kwargs)
-    rows = [dict(problem=name, knots=problem.n_knots, n_samples=int(n_samples), where="in-process",
+    rows = [dict(problem=name, knots=problem.n_knots, n_trajectories=int(n_trajectories), where="in-process",
                  wall_s=local.wall_s, startup_s=np.nan, ratio=1.0, identical=True),
-            dict(problem=name, knots=problem.n_knots, n_samples=int(n_samples),
+            dict(problem=name, knots=problem.n_knots, n_trajectories=int(n_trajectories),
                  where=f"LocalCluster, {int(n_workers)} workers", wall_s=remote.wall_s, startup_s=startup,
                  ratio=remote.wall_s / local.wall_s, identical=_same_envelope(local.funnel, remote.funnel))]
     return pd.DataFrame(rows, columns=MONTE_CARLO_COLUMNS), {"in-process": local.funnel, "cluster": remote.funnel}

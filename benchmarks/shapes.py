@@ -169,7 +169,7 @@ def shapes_rows(name, problem, *, n_monte_carlo=10_000, seed=0, options=None):
         over the flight, with its trajectories).
     """
     options = dict(options or {})
-    mc = monte_carlo(problem, n_samples=n_monte_carlo, seed=seed, keep_trajectories=True, progress=False)
+    mc = monte_carlo(problem, n_trajectories=n_monte_carlo, seed=seed, keep_trajectories=True, progress=False)
     rows, funnels = [], {"monte_carlo": mc}
     for shapes in ("fixed", "optimized"):
         method, kwargs, order = method_options("sampling_sos", problem, **{**options, "shapes": shapes, "seed": seed})
@@ -177,7 +177,7 @@ def shapes_rows(name, problem, *, n_monte_carlo=10_000, seed=0, options=None):
         own = mc
         window = own_disturbance_window(run.funnel) if run.funnel is not None and problem.system.p else None
         if window is not None:
-            own = monte_carlo(problem, n_samples=n_monte_carlo, seed=seed, keep_trajectories=True, progress=False,
+            own = monte_carlo(problem, n_trajectories=n_monte_carlo, seed=seed, keep_trajectories=True, progress=False,
                               disturbance_window=window)
         rows.append(_shape_row(name, shapes, run, order, own.trajectories, mc.trajectories))
         if run.funnel is not None:

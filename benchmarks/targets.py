@@ -144,7 +144,7 @@ def _cluster_target(mc):
     row = cluster.iloc[0]
     return [dict(target=target, threshold=threshold, measured=row["ratio"],
                  verdict=_verdict(row["ratio"] <= GOALS["cluster_ratio"].value and bool(row["identical"])),
-                 source=f"monte_carlo: {row['n_samples']} trajectories, identical={bool(row['identical'])}")]
+                 source=f"monte_carlo: {row['n_trajectories']} trajectories, identical={bool(row['identical'])}")]
 
 
 def _shape_targets(shapes):
@@ -192,7 +192,7 @@ def _verify_target(table):
     if not len(defaults):
         return [_unmeasured(target, threshold, "verify")]
     worst = float(defaults["ratio"].max())
-    ok = bool(np.all(defaults["ratio"] <= GOALS["verify_ratio"].value) and defaults["passed"].eq(True).all())
+    ok = bool(np.all(defaults["ratio"] <= GOALS["verify_ratio"].value) and defaults["success"].eq(True).all())
     return [dict(target=target, threshold=threshold, measured=worst, verdict=_verdict(ok),
                  source=f"verify: {', '.join(defaults['case'])}")]
 

@@ -13,9 +13,9 @@ from .common import scenario, timed_solve
 __all__ = ["VERIFY_TABLE_COLUMNS", "VERIFY_CASES", "DEFAULT_FUNNEL_CASES", "verify_table"]
 
 VERIFY_TABLE_COLUMNS = ["case", "problem", "knots", "certified", "slice_meaning", "disturbance_model", "solve_s",
-                        "verify_s", "ratio", "passed", "failed_knot", "rho_final"]
+                        "verify_s", "ratio", "success", "failed_knot", "rho_final"]
 """Columns of the verify table: solve_s the solver's timing["total"] after a warm-up, verify_s the wall
-time of :func:`~edlfunnel.verify` (new seed), ratio = verify_s / solve_s, passed its verdict."""
+time of :func:`~edlfunnel.verify` (new seed), ratio = verify_s / solve_s, success its verdict (:attr:`~edlfunnel.funnel.verify.Verification.success`)."""
 
 #: The verify section's cases: label → (scenario, solver options). The first three are the
 #: default funnels (:data:`DEFAULT_FUNNEL_CASES`, which the verify goal covers); the last is
@@ -56,7 +56,7 @@ def verify_table(cases=None, seed=0, n_knots=None):
         with np.errstate(over="ignore", invalid="ignore"):
             run = timed_solve("sampling_sos", problem, seed=seed, progress=False, **options)
         row = dict(case=label, problem=name, knots=run.knots, certified=False, slice_meaning=pd.NA,
-                   disturbance_model=pd.NA, solve_s=run.wall_s, verify_s=np.nan, ratio=np.nan, passed=pd.NA,
+                   disturbance_model=pd.NA, solve_s=run.wall_s, verify_s=np.nan, ratio=np.nan, success=pd.NA,
                    failed_knot=run.failed_knot, rho_final=np.nan)
         if run.funnel is not None:
             start = time.perf_counter()
@@ -64,6 +64,6 @@ def verify_table(cases=None, seed=0, n_knots=None):
             elapsed = time.perf_counter() - start
             row.update(certified=run.funnel.certified, slice_meaning=run.funnel.slice_meaning,
                        disturbance_model=run.funnel.disturbance_model, verify_s=elapsed, ratio=elapsed / run.wall_s,
-                       passed=report.passed, rho_final=float(run.funnel.rho[-1]))
+                       success=report.success, rho_final=float(run.funnel.rho[-1]))
         rows.append(row)
     return pd.DataFrame(rows, columns=VERIFY_TABLE_COLUMNS)

@@ -60,7 +60,7 @@ def test_method_timing_cells_are_positive_and_fit_in_the_call(dubins_methods):
 
 def test_method_funnel_columns_agree_with_independent_solves(dubins_methods):
     problem, table, _ = dubins_methods
-    envelope = ef.monte_carlo(problem, n_samples=200, seed=0, keep_trajectories=False)
+    envelope = ef.monte_carlo(problem, n_trajectories=200, seed=0, keep_trajectories=False)
     fresh = dict(zip(LABELS, (ef.compute_funnel(problem, "sampling_sos", seed=0),
                               ef.compute_funnel(problem, "sampling_sos", seed=0, solver="CLARABEL"),
                               ef.compute_funnel(problem, "multiplier_sos"), envelope,
@@ -119,7 +119,7 @@ def test_shapes_rows_agree_with_an_independent_tightness():
     table, _ = shapes.shapes_rows("dubins", problem, n_monte_carlo=200, seed=0)
     assert list(table.columns) == shapes.SHAPES_COLUMNS
     assert list(table["shapes"]) == ["fixed", "optimized"]
-    trajectories = ef.monte_carlo(problem, n_samples=200, seed=0, keep_trajectories=True).trajectories
+    trajectories = ef.monte_carlo(problem, n_trajectories=200, seed=0, keep_trajectories=True).trajectories
     every = shapes.radius_every(problem.n_knots)
     for row in table.itertuples():
         funnel = ef.sampling_sos(problem, shapes=row.shapes, seed=0)
@@ -239,7 +239,7 @@ def test_a_missing_pydrake_csv_gives_a_not_measured_cell(dubins_run, tmp_path):
 
 
 def test_monte_carlo_table_cluster_equals_in_process():
-    table, _ = monte_carlo_table("dubins", n_samples=3000, n_workers=2, seed=0, n_knots=4)
+    table, _ = monte_carlo_table("dubins", n_trajectories=3000, n_workers=2, seed=0, n_knots=4)
     assert list(table.columns) == MONTE_CARLO_COLUMNS
     assert _positive_finite(table["wall_s"]) and _positive_finite(table["ratio"])
     assert table["startup_s"].iloc[1] > 0
@@ -271,8 +271,8 @@ def test_targets_wrong_side_is_not_met():
     ])
     per_knot_rows = pd.DataFrame([dict(per_knot_ms=2.5, knots=61, source="measured", measured_on="2027-01-03"),
                                   dict(per_knot_ms=3.0, knots=61, source="quoted", measured_on="2027-01-02")])
-    mc = pd.DataFrame([dict(where="in-process", n_samples=10**6, ratio=1.0, identical=True),
-                       dict(where="LocalCluster, 2 workers", n_samples=10**6, ratio=0.5, identical=False)])
+    mc = pd.DataFrame([dict(where="in-process", n_trajectories=10**6, ratio=1.0, identical=True),
+                       dict(where="LocalCluster, 2 workers", n_trajectories=10**6, ratio=0.5, identical=False)])
     shapes_rows = pd.DataFrame([
         dict(problem="dubins", shapes="optimized", knots=61, certified=True, failed_knot=pd.NA, wall_s=5.0,
              contact_min=0.4, radius_ratio_max=1.5, n_monte_carlo=10_000),
@@ -376,7 +376,7 @@ def test_verify_table_times_verify_against_the_solve_and_says_what_each_funnel_c
     cases = {"fixed shapes": ("dubins", {}), "optimised shapes": ("dubins", {"shapes": "optimized", "wrap_steps": 4})}
     table = verify.verify_table(cases, n_knots=11)
     assert list(table.columns) == verify.VERIFY_TABLE_COLUMNS and list(table["case"]) == list(cases)
-    assert table["passed"].all() and table["certified"].all()
+    assert table["success"].all() and table["certified"].all()
     assert _positive_finite(table["solve_s"]) and _positive_finite(table["verify_s"])
     problem = ef.scenarios.dubins().segment(0, 11)
     for row, (_, options) in zip(table.itertuples(), cases.values()):

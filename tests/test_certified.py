@@ -17,20 +17,20 @@ from edlfunnel.funnel.stage import DiscreteStage
 from edlfunnel.trajectory import closed_loop_step
 
 
-def assert_contains_the_exact_closed_loop(problem, funnel, n_samples=10_000, substeps=1, seed=5, rtol=1e-12):
+def assert_contains_the_exact_closed_loop(problem, funnel, n_trajectories=10_000, substeps=1, seed=5, rtol=1e-12):
     """Monte Carlo of the exact closed loop stays inside every slice.
 
     ``rtol`` only absorbs round-off: samples drawn on the boundary of S_1 = F_1 evaluate to
     ρ_1 (1 ± 1e-16).
     """
-    mc = ef.monte_carlo(problem, n_samples=n_samples, seed=seed, substeps=substeps)
+    mc = ef.monte_carlo(problem, n_trajectories=n_trajectories, seed=seed, substeps=substeps)
     ratio = mc.rho / funnel.rho
     assert np.all(ratio <= 1.0 + rtol), f"Monte Carlo leaves slice {int(np.argmax(ratio))}: ratio {ratio.max():.6g}"
     return ratio
 
 
 def assert_falsifier_finds_nothing(problem, funnel, **kwargs):
-    options = dict(condition="flow", n_starts=12, pool=600, iterations=25) | kwargs
+    options = dict(condition="exact step", n_starts=12, pool=600, iterations=25) | kwargs
     verdict = ef.falsify(problem, funnel, **options)
     assert verdict.max_margin <= 0.0, f"counterexample at step {verdict.frame['margin'].idxmax()}"
     return verdict
@@ -56,7 +56,7 @@ def test_a_drifting_reference_is_refused_by_the_paper_stage_and_handled_by_the_d
         ef.sampling_sos(problem, stage="paper")
     funnel = ef.sampling_sos(problem)
     assert funnel.certified
-    assert_contains_the_exact_closed_loop(problem, funnel, n_samples=2000)
+    assert_contains_the_exact_closed_loop(problem, funnel, n_trajectories=2000)
     assert funnel.rho[-1] > 0.2  # Monte Carlo ends at 0.239: the drift is in the funnel now
 
 
@@ -198,7 +198,7 @@ def test_verify_rechecks_stored_certificates_and_catches_a_perturbed_gram():
     problem = ef.scenarios.dubins(n_knots=11)
     funnel = ef.sampling_sos(problem)
     report = ef.verify(funnel)
-    assert report.passed and len(report.frame) == 10
+    assert report.success and len(report.frame) == 10
     tampered = list(funnel.certificates)
     bad = tampered[4]
     blocks = [np.array(g) for g in bad.gram]
@@ -208,7 +208,7 @@ def test_verify_rechecks_stored_certificates_and_catches_a_perturbed_gram():
         dataclasses.replace(funnel, certificates=tuple(tampered))  # a changed certificate backs no claim
     broken = dataclasses.replace(funnel, certificates=tuple(tampered), certified=False, guarantee="none")
     verdict = ef.verify(broken)
-    assert not verdict.passed and not verdict.frame["passed"].iloc[4] and verdict.frame["passed"].drop(4).all()
+    assert not verdict.success and not verdict.frame["holds"].iloc[4] and verdict.frame["holds"].drop(4).all()
 
 
 def _linear_tracking_problem(A, B, K, n_knots=5, duration=1.0, level=0.02):

@@ -228,7 +228,7 @@ def test_unreachable_target_raises():
 @pytest.mark.slow
 def test_recomputed_reference_matches_cache(reference):
     result = compute_msl_reference()
-    assert result.report.converged
+    assert result.report.success
     np.testing.assert_allclose(result.trajectory.x, reference.x, atol=1e-6)
 
 
@@ -237,7 +237,7 @@ def test_active_heat_rate_limit_is_met():
     spec = dataclasses.replace(MSLEntrySpec(), heat_rate_max=58e4)
     result = compute_msl_reference(spec)
     prof = entry_profile(result.trajectory)
-    assert result.report.converged
+    assert result.report.success
     assert prof.heat_rate_W_cm2.max() == pytest.approx(58.0, abs=1e-3)
     assert abs(prof.downrange_km.iloc[-1] - 632.0) < 1.0 and abs(prof.altitude_km.iloc[-1] - 10.0) < 1.0
 

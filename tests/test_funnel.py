@@ -1,6 +1,7 @@
 """Funnel solvers against closed forms, against each other, the result contract, and bad input."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import sympy as sp
 
 import edlfunnel as ef
 from edlfunnel import CertificateError, Ellipsoid, FunnelProblem, Trajectory, linear_ellipsoid, monte_carlo, sampling_sos
-from edlfunnel.funnel import DIAGNOSTIC_COLUMNS, linear_stage_levels
+from edlfunnel.funnel import DIAGNOSTIC_COLUMNS, TIMING_KEYS, linear_stage_levels
 from edlfunnel.sampled import SphereProduct, sphere_hilbert_function
 from edlfunnel.scenarios import dubins
 
@@ -70,7 +71,7 @@ def test_dubins_monte_carlo_stays_inside_the_certified_funnel():
     funnel = sampling_sos(problem)
     assert funnel.certified
     for controller, substeps in (("tracking", 1), ("tracking", 50), ("zoh", 1)):
-        mc = monte_carlo(problem, n_samples=4000, seed=1, controller=controller, substeps=substeps)
+        mc = monte_carlo(problem, n_trajectories=4000, seed=1, controller=controller, substeps=substeps)
         worst = np.max(mc.rho / funnel.rho)
         # substeps = 50 is nearly the continuous flow, which the certificate (one RK4 step
         # per interval) does not cover; it stays inside here by a wide margin but one knot.
@@ -82,7 +83,7 @@ def test_dubins_monte_carlo_stays_inside_the_certified_funnel():
 def test_linear_ellipsoid_is_exact_for_a_linear_closed_loop(rng):
     problem = random_linear_problem(rng, n=3, N=8, dt=0.05)
     linear = linear_ellipsoid(problem)
-    mc = monte_carlo(problem, n_samples=20_000, seed=3, substeps=20)
+    mc = monte_carlo(problem, n_trajectories=20_000, seed=3, substeps=20)
     # Monte Carlo approaches the exact image from inside; fine RK4 is close to expm.
     assert np.all(mc.rho <= linear.rho * (1 + 1e-6))
     np.testing.assert_allclose(mc.rho, linear.rho, rtol=0.05)
@@ -115,13 +116,13 @@ def test_too_few_samples_are_caught_by_the_fresh_sample_check():
 def test_results_are_deterministic_and_the_seed_record_repeats_them():
     problem = dubins(n_knots=11)
     np.testing.assert_array_equal(sampling_sos(problem, seed=4).rho, sampling_sos(problem, seed=4).rho)
-    np.testing.assert_array_equal(monte_carlo(problem, n_samples=100, seed=4).rho,
-                                  monte_carlo(problem, n_samples=100, seed=4).rho)
+    np.testing.assert_array_equal(monte_carlo(problem, n_trajectories=100, seed=4).rho,
+                                  monte_carlo(problem, n_trajectories=100, seed=4).rho)
     generator = np.random.default_rng(11)
     generator.random(7)  # a generator in some state
-    first = monte_carlo(problem, n_samples=100, seed=generator)
+    first = monte_carlo(problem, n_trajectories=100, seed=generator)
     assert isinstance(first.seed, dict)
-    again = monte_carlo(problem, n_samples=100, seed=first.seed)
+    again = monte_carlo(problem, n_trajectories=100, seed=first.seed)
     np.testing.assert_array_equal(first.rho, again.rho)
     fresh = sampling_sos(problem, seed=None)
     np.testing.assert_array_equal(fresh.rho, sampling_sos(problem, seed=fresh.seed).rho)
@@ -139,7 +140,7 @@ def test_results_are_deterministic_and_the_seed_record_repeats_them():
      "certified for the order-4 Taylor model only"),
     ("sampling_sos", dict(order=2), "exact step", True, "10 steps certified for the exact RK4 step"),
     ("multiplier_sos", {}, "first-order condition", False, "10 steps certified for the paper's first-order condition"),
-    ("monte_carlo", dict(n_samples=50), "none", False, "envelope of 50 simulated trajectories"),
+    ("monte_carlo", dict(n_trajectories=50), "none", False, "envelope of 50 simulated trajectories"),
     ("linear_ellipsoid", {}, "none", False, "through the closed-loop linearisation"),
 ])
 def test_each_method_and_option_makes_its_own_claim(method, options, guarantee, certified, says):
@@ -159,6 +160,33 @@ def test_each_method_and_option_makes_its_own_claim(method, options, guarantee, 
         assert problem.initial_rho() > funnel.rho[0]
 
 
+@pytest.mark.parametrize("method, options", [
+    ("sampling_sos", {}), ("sampling_sos", dict(stage="paper")), ("sampling_sos", dict(shapes="optimized")),
+    ("sampling_sos", dict(direction="backward", goal=0.0144)), ("multiplier_sos", {}),
+    ("monte_carlo", dict(n_trajectories=50, seed=1)), ("linear_ellipsoid", {}),
+])
+def test_every_method_fills_exactly_the_timing_schema(method, options):
+    funnel = ef.compute_funnel(dubins(n_knots=11), method, **options)
+    assert list(funnel.timing) == list(TIMING_KEYS) == ["total", "solver", "stages"]
+    assert all(isinstance(value, float) and math.isfinite(value) and value >= 0 for value in funnel.timing.values())
+    assert funnel.timing["stages"] == funnel.timing["total"] - funnel.timing["solver"]
+    solves = method in ("sampling_sos", "multiplier_sos")
+    assert (funnel.timing["solver"] > 0) if solves else (funnel.timing["solver"] == 0.0)  # 0.0: no SDP
+
+
+def test_a_funnel_refuses_a_timing_outside_the_schema():
+    funnel = linear_ellipsoid(dubins(n_knots=4))
+    with pytest.raises(ValueError, match=r"missing \['solver', 'stages'\]"):
+        dataclasses.replace(funnel, timing={"total": 1.0})
+    with pytest.raises(ValueError, match=r"extra \['simulation'\]"):
+        dataclasses.replace(funnel, timing=dict(funnel.timing, simulation=1.0))
+    with pytest.raises(TypeError, match="number of seconds"):
+        dataclasses.replace(funnel, timing=dict(funnel.timing, total="fast"))
+    # Built by hand, without timing: every key, NaN (not measured).
+    built = ef.Funnel(t=funnel.t, rho=funnel.rho, P=funnel.P, reference=funnel.reference, method="linear_ellipsoid")
+    assert list(built.timing) == list(TIMING_KEYS) and all(math.isnan(value) for value in built.timing.values())
+
+
 def _log_volume_from_axes(funnel):
     """log vol(F_k) / vol(unit ball) as the sum of the log semi-axes √(2ρ_k / λ_i(P_k))."""
     return np.array([np.sum(np.log(np.sqrt(2 * rho / np.linalg.eigvalsh(P)))) for rho, P in zip(funnel.rho, funnel.P)])
@@ -166,7 +194,7 @@ def _log_volume_from_axes(funnel):
 
 @pytest.mark.parametrize("method, options", [
     ("sampling_sos", {}), ("sampling_sos", dict(stage="paper")), ("sampling_sos", dict(shapes="optimized")),
-    ("multiplier_sos", {}), ("monte_carlo", dict(n_samples=200, seed=1)), ("linear_ellipsoid", {}),
+    ("multiplier_sos", {}), ("monte_carlo", dict(n_trajectories=200, seed=1)), ("linear_ellipsoid", {}),
 ])
 def test_diagnostics_agree_with_quantities_recomputed_from_the_funnel(method, options):
     problem = dubins(n_knots=11)
@@ -265,7 +293,7 @@ def test_funnel_and_certificate_arrays_are_frozen_copies_of_what_they_were_given
     shape[0, 0] = 7.0
     assert certificate.shape[0, 0] == 1.0
     # Monte Carlo funnels keep their trajectories read-only too.
-    mc = monte_carlo(problem, n_samples=20, seed=0)
+    mc = monte_carlo(problem, n_trajectories=20, seed=0)
     assert mc.trajectories is not None
     _assert_read_only(mc.trajectories, "trajectories")
 

@@ -54,13 +54,13 @@ def test_newton_converges_on_a_quadratic():
 def test_lifted_funnel_is_never_below_the_falsifier(nonlinear_in_w):
     funnel = ef.sampling_sos(nonlinear_in_w, stage="paper")
     assert funnel.success and funnel.guarantee == "first-order condition"
-    verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=16, pool=500)
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor", n_starts=16, pool=500)
     assert verdict.max_margin <= 1e-9
     # The search is not idle: it gets close to the certified level.
     assert verdict.frame["margin"].max() > -1e-3
     exact = ef.sampling_sos(nonlinear_in_w)
     assert exact.certified
-    assert ef.falsify(nonlinear_in_w, exact, condition="flow", n_starts=16, pool=500).max_margin <= 0
+    assert ef.falsify(nonlinear_in_w, exact, condition="exact step", n_starts=16, pool=500).max_margin <= 0
 
 
 def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
@@ -73,7 +73,7 @@ def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
     funnel = ef.sampling_sos(short, stage="paper", disturbance_sampling="paper", seed=0)
     assert funnel.success and funnel.guarantee == "first-order condition"
     assert funnel.diagnostics["checked"].all()
-    verdict = ef.falsify(short, funnel, condition="stage", dynamics="taylor", n_starts=16, pool=500)
+    verdict = ef.falsify(short, funnel, condition="first-order condition", dynamics="taylor", n_starts=16, pool=500)
     assert verdict.max_margin <= 1e-9
     # Both routes certify the same stage condition, and the lifted one is tight (its
     # falsifier margin is -3e-9), so the paper route's levels can only be at or above it.
@@ -115,7 +115,7 @@ def test_paper_route_certifies_every_step_with_seed_1(nonlinear_in_w):
     assert funnel.success and funnel.guarantee == "first-order condition" and not funnel.certified
     assert funnel.diagnostics["checked"].iloc[1:].all() and (funnel.diagnostics["roots_inside"].iloc[1:] >= 0).all()
     # What it certifies holds: no point of a slice breaks the Taylor model's stage condition.
-    verdict = ef.falsify(nonlinear_in_w, funnel, condition="stage", dynamics="taylor", n_starts=8, pool=200)
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor", n_starts=8, pool=200)
     assert verdict.max_margin <= 1e-9
 
 
@@ -133,7 +133,7 @@ def test_lifted_and_paper_disturbance_sampling_agree_for_additive_wind():
 def test_monte_carlo_stays_inside_the_disturbed_funnel(nonlinear_in_w):
     funnel = ef.sampling_sos(nonlinear_in_w)
     assert funnel.certified
-    mc = ef.monte_carlo(nonlinear_in_w, n_samples=10_000, seed=2)
+    mc = ef.monte_carlo(nonlinear_in_w, n_trajectories=10_000, seed=2)
     assert np.all(mc.rho <= funnel.rho * (1 + 1e-12))  # round-off of samples on the boundary of S_1
 
 
@@ -156,7 +156,7 @@ def test_backward_funnel_is_consistent_with_the_forward_one(remainder):
     # (up to the conservativeness of the forward remainder bounds when they are on).
     again = ef.sampling_sos(problem, initial_level=backward.rho[0], remainder=remainder)
     assert np.all(again.rho <= backward.rho * (1 + (1e-5 if remainder else 1e-9)))
-    assert ef.verify(backward).passed
+    assert ef.verify(backward).success
 
 
 def test_backward_goal_as_an_ellipsoid():
@@ -187,7 +187,7 @@ def test_paper_stage_is_first_order_and_the_discrete_one_is_not():
     problem = ef.scenarios.dubins(n_knots=31)
     paper = ef.sampling_sos(problem, stage="paper")
     discrete = ef.sampling_sos(problem)
-    kwargs = dict(condition="flow", n_starts=8, pool=300, iterations=30)
+    kwargs = dict(condition="exact step", n_starts=8, pool=300, iterations=30)
     assert ef.falsify(problem, paper, **kwargs).max_margin > 1e-3  # the exact flow leaves the paper's funnel
     assert ef.falsify(problem, discrete, **kwargs).max_margin <= 0.0
 
@@ -196,32 +196,32 @@ def test_falsifier_finds_a_deliberately_wrong_funnel():
     problem = ef.scenarios.dubins(n_knots=11)
     funnel = ef.sampling_sos(problem, stage="paper")
     wrong = dataclasses.replace(funnel, rho=funnel.rho * np.r_[1.0, np.full(10, 0.98)], guarantee="none")
-    assert ef.falsify(problem, wrong, condition="stage", dynamics="taylor").violated
+    assert not ef.falsify(problem, wrong, condition="first-order condition", dynamics="taylor").success
     exact = ef.sampling_sos(problem, order=3, stage="discrete", n_samples=None)
     shrunk = dataclasses.replace(exact, rho=exact.rho * np.r_[1.0, np.full(10, 0.97)], certified=False,
                                  guarantee="none")  # a variant claims nothing (the Funnel refuses otherwise)
-    verdict = ef.falsify(problem, shrunk, condition="flow")
-    assert verdict.violated
-    assert not ef.verify(shrunk).passed  # the stored certificates no longer support these levels
+    verdict = ef.falsify(problem, shrunk, condition="exact step")
+    assert not verdict.success
+    assert not ef.verify(shrunk).success  # the stored certificates no longer support these levels
 
 
 def test_discrete_falsifier_finds_shrunk_levels_and_not_the_certified_ones():
     # stage="discrete" without the remainder certifies V_{k+1} of the Taylor-expanded RK4
-    # step, which is exactly what condition="discrete" evaluates (same order).
+    # step, which is exactly what condition="Taylor model" evaluates (same order).
     problem = ef.scenarios.dubins(n_knots=11)
     funnel = ef.sampling_sos(problem, stage="discrete", order=3, remainder=False)
     assert funnel.success and funnel.guarantee == "Taylor model"
-    verdict = ef.falsify(problem, funnel, condition="discrete", order=3)
-    assert not verdict.violated and verdict.max_margin <= 1e-9
+    verdict = ef.falsify(problem, funnel, condition="Taylor model", order=3)
+    assert verdict.success and verdict.max_margin <= 1e-9
     assert verdict.frame["margin"].min() > -1e-4  # the search reaches every certified level
     # Every step's ratio ρ_{k+1}/ρ_k cut by 3 %: each step now fails by about 3 %.
     shrunk = dataclasses.replace(funnel, rho=funnel.rho * 0.97 ** np.arange(funnel.n_knots), guarantee="none")
-    verdict = ef.falsify(problem, shrunk, condition="discrete", order=3)
+    verdict = ef.falsify(problem, shrunk, condition="Taylor model", order=3)
     margins = verdict.frame["margin"].to_numpy()
-    assert verdict.violated and np.all(margins > 0.015) and np.all(margins < 0.05), margins
+    assert not verdict.success and np.all(margins > 0.015) and np.all(margins < 0.05), margins
     # It takes the search: the single best point of a one-point pool finds none of them.
-    blind = ef.falsify(problem, shrunk, condition="discrete", order=3, n_starts=1, pool=1, iterations=0)
-    assert not blind.violated
+    blind = ef.falsify(problem, shrunk, condition="Taylor model", order=3, n_starts=1, pool=1, iterations=0)
+    assert blind.success
 
 
 def test_options_are_validated():
@@ -236,6 +236,26 @@ def test_options_are_validated():
         ef.falsify(problem, ef.sampling_sos(problem, stage="paper"), condition="energy")
 
 
+@pytest.mark.parametrize("old, new", [("stage", "first-order condition"), ("discrete", "Taylor model"),
+                                      ("flow", "exact step")])
+def test_the_falsifier_refuses_its_old_condition_names_and_names_the_new_one(old, new):
+    problem = ef.scenarios.dubins(n_knots=4)
+    funnel = ef.linear_ellipsoid(problem)
+    with pytest.raises(ValueError, match=f"condition {old!r} is now called {new!r}"):
+        ef.falsify(problem, funnel, condition=old)
+    assert ef.falsify.__kwdefaults__["condition"] in ef.funnel.falsifier.CONDITIONS
+
+
+def test_the_falsifier_tests_a_funnel_against_its_own_guarantee():
+    # The conditions are named as the guarantees, so a funnel's own label selects its test.
+    problem = ef.scenarios.dubins(n_knots=11)
+    funnel = ef.sampling_sos(problem, order=3)
+    assert funnel.guarantee == "exact step"
+    verdict = ef.falsify(problem, funnel, condition=funnel.guarantee, n_starts=4, pool=200, iterations=10)
+    assert verdict.condition == "exact step" and verdict.success and verdict.max_margin <= 0.0
+    assert set(ef.funnel.falsifier.CONDITIONS) == set(ef.funnel.GUARANTEES) - {"none"}
+
+
 @pytest.fixture(scope="module")
 def backward_dubins():
     problem = ef.scenarios.dubins(n_knots=11)
@@ -245,29 +265,29 @@ def backward_dubins():
 def test_falsifier_checks_every_step_of_a_backward_funnel_and_finds_nothing(backward_dubins):
     problem, backward = backward_dubins
     assert backward.success and backward.guarantee == "exact step" and backward.options.direction == "backward"
-    verdict = ef.falsify(problem, backward, condition="flow")
+    verdict = ef.falsify(problem, backward, condition="exact step")
     assert verdict.frame["knot"].tolist() == list(range(10))  # every step k -> k + 1
     np.testing.assert_array_equal(verdict.frame["rho_next"], backward.rho[1:])
-    assert not verdict.violated and verdict.max_margin <= 0.0
+    assert verdict.success and verdict.max_margin <= 0.0
     # The search is not idle: it comes within 0.2 % of every certified level.
     assert verdict.frame["margin"].min() > -2e-3
 
 
 def test_falsifier_finds_the_one_shrunk_slice_of_a_backward_funnel(backward_dubins):
     problem, backward = backward_dubins
-    honest = ef.falsify(problem, backward, condition="flow")
+    honest = ef.falsify(problem, backward, condition="exact step")
     factor = np.ones(11)
     factor[5] = 0.97  # slice 5 shrunk by 3 %: step 4 -> 5 now lands outside it
     shrunk = dataclasses.replace(backward, rho=backward.rho * factor, certified=False, guarantee="none")
-    verdict = ef.falsify(problem, shrunk, condition="flow")
+    verdict = ef.falsify(problem, shrunk, condition="exact step")
     margins = verdict.frame["margin"].to_numpy()
-    assert verdict.violated and np.flatnonzero(margins > 0).tolist() == [4]
+    assert not verdict.success and np.flatnonzero(margins > 0).tolist() == [4]
     # Step 4's worst state is the same one (the search does not look at rho_5), now measured
     # against the smaller level; step 5 starts from a smaller slice and keeps its room.
     assert verdict.frame["worst"].iloc[4] == honest.frame["worst"].iloc[4]
     np.testing.assert_allclose(margins[4], (1.0 + honest.frame["margin"].iloc[4]) / 0.97 - 1.0, rtol=1e-12)
     assert margins[5] < honest.frame["margin"].iloc[5] <= 0.0
-    assert not ef.verify(shrunk).passed and ef.verify(backward).passed
+    assert not ef.verify(shrunk).success and ef.verify(backward).success
 
 
 def test_backward_funnel_raises_at_its_first_step_when_no_level_checks_out():

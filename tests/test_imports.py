@@ -23,10 +23,13 @@ back-reference.
 """
 
 import ast
+import io
 import os
+import re
 import subprocess
 import sys
 import textwrap
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -386,3 +389,15 @@ def test_unknown_name_is_an_attribute_error():
         edlfunnel.not_a_name
     with pytest.raises(AttributeError, match="has no attribute '_private'"):
         edlfunnel._private
+
+
+def test_every_identifier_has_one_spelling():
+    # American for every name in the package, as the option value shapes="optimized" is
+    # (optimized_funnel, normalized_steps); prose in comments and docstrings may stay British.
+    british = re.compile(r"normalis|optimis|whitenis", re.IGNORECASE)
+    found = []
+    for path in sorted(SOURCE.rglob("*.py")):
+        for token in tokenize.generate_tokens(io.StringIO(path.read_text()).readline):
+            if token.type == tokenize.NAME and british.search(token.string):
+                found.append(f"{path.relative_to(SOURCE)}:{token.start[0]} {token.string}")
+    assert not found, f"British spellings in identifiers: {found}"

@@ -12,6 +12,7 @@ import pytest
 import sympy as sp
 
 import edlfunnel as ef
+from edlfunnel.funnel import MonteCarloOptions
 from edlfunnel.funnel.monte_carlo import BLOCK_SIZE, TRAJECTORY_LIMIT, monte_carlo
 
 distributed = pytest.importorskip("distributed")
@@ -48,48 +49,57 @@ def assert_same_run(a, b):
 
 
 def test_the_chunk_size_does_not_change_any_trajectory(problem):
-    one = monte_carlo(problem, n_samples=5_500, seed=1)
+    one = monte_carlo(problem, n_trajectories=5_500, seed=1)
     for chunk_size in (1, 1_000, 2_000, 2_500, 5_500, 10**6):
-        assert_same_run(one, monte_carlo(problem, n_samples=5_500, seed=1, chunk_size=chunk_size))
+        assert_same_run(one, monte_carlo(problem, n_trajectories=5_500, seed=1, chunk_size=chunk_size))
 
 
 def test_levels_and_argmax_are_those_of_the_kept_trajectories(problem):
-    funnel = monte_carlo(problem, n_samples=3_000, seed=2, chunk_size=1_000)
+    funnel = monte_carlo(problem, n_trajectories=3_000, seed=2, chunk_size=1_000)
     values = np.array([funnel.value(k, funnel.trajectories[k]) for k in range(funnel.n_knots)])
     assert funnel.trajectories.shape == (11, 3_000, 3)
     np.testing.assert_allclose(funnel.rho, values.max(axis=1), rtol=1e-14)
     np.testing.assert_array_equal(funnel.diagnostics["argmax_sample"], values.argmax(axis=1))
     assert (funnel.diagnostics["samples"] == 3_000).all()
     assert funnel.method == "monte_carlo" and funnel.guarantee == "none" and not funnel.certified
-    assert set(funnel.timing) == {"total", "simulation"}
+    assert dict(funnel.timing) == {"total": funnel.timing["total"], "solver": 0.0, "stages": funnel.timing["total"]}
+
+
+def test_the_trajectory_count_is_called_n_trajectories(problem):
+    # n_samples is the SOS solvers' sample count; Monte Carlo counts trajectories.
+    assert MonteCarloOptions().n_trajectories == 10_000 and "n_samples" not in MonteCarloOptions.__dataclass_fields__
+    with pytest.raises(TypeError, match="unknown option.*n_samples.*n_trajectories"):
+        monte_carlo(problem, n_samples=100)
+    with pytest.raises(ValueError, match="n_trajectories"):
+        MonteCarloOptions(n_trajectories=1)
 
 
 def test_a_trajectory_depends_on_its_block_only(problem):
     # Trajectory i comes from block i // BLOCK_SIZE: a longer run extends a shorter one.
-    short = monte_carlo(problem, n_samples=BLOCK_SIZE, seed=3)
-    long = monte_carlo(problem, n_samples=3 * BLOCK_SIZE + 17, seed=3, chunk_size=2 * BLOCK_SIZE)
+    short = monte_carlo(problem, n_trajectories=BLOCK_SIZE, seed=3)
+    long = monte_carlo(problem, n_trajectories=3 * BLOCK_SIZE + 17, seed=3, chunk_size=2 * BLOCK_SIZE)
     np.testing.assert_array_equal(long.trajectories[:, :BLOCK_SIZE], short.trajectories)
     assert not np.array_equal(long.trajectories[:, BLOCK_SIZE:2 * BLOCK_SIZE], short.trajectories)
 
 
 def test_the_seed_record_repeats_the_run(problem):
-    again = monte_carlo(problem, n_samples=2_000, seed=4)
+    again = monte_carlo(problem, n_trajectories=2_000, seed=4)
     assert again.seed == 4
-    assert_same_run(again, monte_carlo(problem, n_samples=2_000, seed=again.seed, chunk_size=1_000))
-    fresh = monte_carlo(problem, n_samples=2_000, seed=None, keep_trajectories=False)
+    assert_same_run(again, monte_carlo(problem, n_trajectories=2_000, seed=again.seed, chunk_size=1_000))
+    fresh = monte_carlo(problem, n_trajectories=2_000, seed=None, keep_trajectories=False)
     assert isinstance(fresh.seed, int)
-    assert_same_run(fresh, monte_carlo(problem, n_samples=2_000, seed=fresh.seed, keep_trajectories=False))
+    assert_same_run(fresh, monte_carlo(problem, n_trajectories=2_000, seed=fresh.seed, keep_trajectories=False))
     assert not np.array_equal(fresh.rho, again.rho)
 
 
 def test_a_generator_seed_is_recorded_and_advanced(problem):
     generator = np.random.default_rng(5)
-    first = monte_carlo(problem, n_samples=2_000, seed=generator)
+    first = monte_carlo(problem, n_trajectories=2_000, seed=generator)
     assert isinstance(first.seed, dict)
-    assert_same_run(first, monte_carlo(problem, n_samples=2_000, seed=first.seed, chunk_size=1_000))
-    assert_same_run(first, monte_carlo(problem, n_samples=2_000, seed=np.random.default_rng(5)))
+    assert_same_run(first, monte_carlo(problem, n_trajectories=2_000, seed=first.seed, chunk_size=1_000))
+    assert_same_run(first, monte_carlo(problem, n_trajectories=2_000, seed=np.random.default_rng(5)))
     # The generator moved on: the next call draws new trajectories.
-    second = monte_carlo(problem, n_samples=2_000, seed=generator)
+    second = monte_carlo(problem, n_trajectories=2_000, seed=generator)
     assert second.seed != first.seed and not np.array_equal(second.rho, first.rho)
 
 
@@ -106,29 +116,29 @@ def test_keeping_too_many_trajectories_is_refused_before_any_work(problem, monke
     states = 11 * 3 * 8  # bytes kept per trajectory: 11 knots of 3 float64 states
     largest = TRAJECTORY_LIMIT // states
     with pytest.raises(Started):
-        monte_carlo(problem, n_samples=largest)  # exactly at the limit: accepted
+        monte_carlo(problem, n_trajectories=largest)  # exactly at the limit: accepted
     with pytest.raises(ValueError, match=rf"would keep 11 x {largest + 1} x 3 float64 states"):
-        monte_carlo(problem, n_samples=largest + 1)
+        monte_carlo(problem, n_trajectories=largest + 1)
     with pytest.raises(ValueError, match=r"11 x 1000000000 x 3 float64 states \(264\.0 GB, above the 2\.1 GB limit\): "
                                          r"pass keep_trajectories=False"):
-        monte_carlo(problem, n_samples=10**9)
+        monte_carlo(problem, n_trajectories=10**9)
     with pytest.raises(Started):
-        monte_carlo(problem, n_samples=10**9, keep_trajectories=False)  # the levels alone need no memory
+        monte_carlo(problem, n_trajectories=10**9, keep_trajectories=False)  # the levels alone need no memory
 
 
 def test_a_client_that_is_not_a_dask_client_is_refused(problem):
     with pytest.raises(TypeError, match="client"):
-        monte_carlo(problem, n_samples=100, client="tcp://localhost:8786")
+        monte_carlo(problem, n_trajectories=100, client="tcp://localhost:8786")
 
 
 def test_a_local_cluster_gives_the_same_result(problem, client):
-    here = monte_carlo(problem, n_samples=5_500, seed=6)
+    here = monte_carlo(problem, n_trajectories=5_500, seed=6)
     for chunk_size in (None, 1_000, 3_000):
-        there = monte_carlo(problem, n_samples=5_500, seed=6, client=client, chunk_size=chunk_size)
+        there = monte_carlo(problem, n_trajectories=5_500, seed=6, client=client, chunk_size=chunk_size)
         assert_same_run(here, there)
         assert there.seed == 6 and "Dask" in there.message
-    generator_here = monte_carlo(problem, n_samples=2_000, seed=np.random.default_rng(8), keep_trajectories=False)
-    generator_there = monte_carlo(problem, n_samples=2_000, seed=np.random.default_rng(8), client=client,
+    generator_here = monte_carlo(problem, n_trajectories=2_000, seed=np.random.default_rng(8), keep_trajectories=False)
+    generator_there = monte_carlo(problem, n_trajectories=2_000, seed=np.random.default_rng(8), client=client,
                                   keep_trajectories=False, chunk_size=1_000)
     assert_same_run(generator_here, generator_there)
     assert generator_there.seed == generator_here.seed
@@ -137,13 +147,13 @@ def test_a_local_cluster_gives_the_same_result(problem, client):
 def test_the_entry_gives_the_same_levels_on_a_cluster(client):
     # The entry model (trigonometry, exponential atmosphere) through pickling, in pieces.
     entry = ef.scenarios.msl_entry_funnel()
-    here = monte_carlo(entry, n_samples=2_500, seed=9, keep_trajectories=False)
-    there = monte_carlo(entry, n_samples=2_500, seed=9, keep_trajectories=False, client=client, chunk_size=1_000)
+    here = monte_carlo(entry, n_trajectories=2_500, seed=9, keep_trajectories=False)
+    there = monte_carlo(entry, n_trajectories=2_500, seed=9, keep_trajectories=False, client=client, chunk_size=1_000)
     assert_same_run(here, there)
 
 
 def test_a_worker_killed_mid_run_is_replaced_and_the_result_is_complete(problem, client):
-    expected = monte_carlo(problem, n_samples=60_000, seed=10, keep_trajectories=False)
+    expected = monte_carlo(problem, n_trajectories=60_000, seed=10, keep_trajectories=False)
     pids = client.run(os.getpid)
     victim_address, victim = sorted(pids.items())[0]
     killed = threading.Event()
@@ -161,7 +171,7 @@ def test_a_worker_killed_mid_run_is_replaced_and_the_result_is_complete(problem,
 
     killer = threading.Thread(target=kill_when_busy)
     killer.start()
-    funnel = monte_carlo(problem, n_samples=60_000, seed=10, keep_trajectories=False, client=client,
+    funnel = monte_carlo(problem, n_trajectories=60_000, seed=10, keep_trajectories=False, client=client,
                          chunk_size=1_000)
     killer.join()
     assert killed.is_set()
@@ -176,18 +186,18 @@ def test_a_diverging_trajectory_is_named_in_process_and_on_a_cluster(problem, cl
     # Gains of 1e200 make the turn rate overflow after one step.
     diverging = dataclasses.replace(problem, K=problem.K * 1e200)
     with pytest.raises(FloatingPointError, match="trajectory 0 became non-finite at knot 1"):
-        monte_carlo(diverging, n_samples=3_000, chunk_size=1_000)
+        monte_carlo(diverging, n_trajectories=3_000, chunk_size=1_000)
     with pytest.raises(FloatingPointError, match="non-finite at knot 1"):
-        monte_carlo(diverging, n_samples=3_000, chunk_size=1_000, client=client)
+        monte_carlo(diverging, n_trajectories=3_000, chunk_size=1_000, client=client)
     # The other chunks were cancelled and the client still works.
-    assert_same_run(monte_carlo(problem, n_samples=1_000, seed=0, keep_trajectories=False),
-                    monte_carlo(problem, n_samples=1_000, seed=0, keep_trajectories=False, client=client))
+    assert_same_run(monte_carlo(problem, n_trajectories=1_000, seed=0, keep_trajectories=False),
+                    monte_carlo(problem, n_trajectories=1_000, seed=0, keep_trajectories=False, client=client))
 
 
 def test_the_progress_bar_counts_trajectories_only_when_asked(problem, capsys):
-    monte_carlo(problem, n_samples=3_000, chunk_size=1_000, progress=True, keep_trajectories=False)
+    monte_carlo(problem, n_trajectories=3_000, chunk_size=1_000, progress=True, keep_trajectories=False)
     assert "Monte Carlo" in capsys.readouterr().err
-    monte_carlo(problem, n_samples=3_000, chunk_size=1_000, keep_trajectories=False)  # under pytest: off
+    monte_carlo(problem, n_trajectories=3_000, chunk_size=1_000, keep_trajectories=False)  # under pytest: off
     assert capsys.readouterr().err == ""
 
 
@@ -203,7 +213,7 @@ def integrator_problem(n_knots=10, dt=0.1):
 @pytest.mark.parametrize("window", [None, 1, 3, 20])
 def test_each_trajectory_holds_its_disturbance_over_its_windows(window):
     problem = integrator_problem()
-    funnel = monte_carlo(problem, n_samples=1_500, seed=4, disturbance_window=window)
+    funnel = monte_carlo(problem, n_trajectories=1_500, seed=4, disturbance_window=window)
     w = np.diff(funnel.trajectories[:, :, 0], axis=0) / 0.1  # (N − 1, S): the w of every interval
     span = problem.n_knots - 1 if window is None else window
     for start in range(0, problem.n_knots - 1, span):
@@ -214,7 +224,7 @@ def test_each_trajectory_holds_its_disturbance_over_its_windows(window):
             inside = np.abs(block[0]) < 0.5 - 1e-9
             assert inside.mean() > 0.4 and np.all(np.abs(block[0] - w[start - 1])[inside] > 1e-12)
     # The first window is the draw of a constant w, whatever the window length.
-    constant = monte_carlo(problem, n_samples=1_500, seed=4)
+    constant = monte_carlo(problem, n_trajectories=1_500, seed=4)
     np.testing.assert_array_equal(funnel.trajectories[1], constant.trajectories[1])
     assert ("held over the flight" in funnel.message) == (window is None)
 
@@ -227,7 +237,7 @@ def test_disturbance_window_is_validated():
 @pytest.mark.parametrize("window", [None, 3])
 def test_sampled_disturbances_are_those_the_trajectories_felt(window):
     problem = integrator_problem()
-    run = monte_carlo(problem, n_samples=2_500, seed=6, disturbance_window=window, chunk_size=1_000)
+    run = monte_carlo(problem, n_trajectories=2_500, seed=6, disturbance_window=window, chunk_size=1_000)
     felt = np.diff(run.trajectories[:, :, 0], axis=0) / 0.1
     np.testing.assert_allclose(ef.funnel.sampled_disturbances(run)[:, :, 0], felt, atol=1e-12)
 
@@ -240,5 +250,5 @@ def test_sampled_disturbances_need_a_monte_carlo_funnel():
 @pytest.mark.parametrize("window, model", [(None, "constant over the flight"), (1, "per step"),
                                            (3, "held over windows of 3 knots"), (50, "constant over the flight")])
 def test_a_monte_carlo_funnel_states_its_disturbance_model(window, model):
-    run = monte_carlo(integrator_problem(), n_samples=100, seed=1, disturbance_window=window, keep_trajectories=False)
+    run = monte_carlo(integrator_problem(), n_trajectories=100, seed=1, disturbance_window=window, keep_trajectories=False)
     assert run.disturbance_model == model and run.slice_meaning == "estimate"

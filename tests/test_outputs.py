@@ -72,7 +72,7 @@ def test_bounds_over_an_uncertified_funnel_promise_nothing():
     assert funnel.success and not funnel.certified
     x = sp.symbols("x0:3")
     bounds = certified_output_bounds(funnel, x, {"y": x[0]})
-    assert bounds.checked and bounds.guarantee == "none"
+    assert bounds.success and bounds.guarantee == "none"
     assert "[guarantee: none]" in bounds.summary({"y": 1e3})
     lower = certified_output_bounds(funnel, x, {"y": x[0]}, sense="lower")
     assert "above" in lower.summary({"y": -1e3}) and "minimum" in lower.summary({"y": -1e3})

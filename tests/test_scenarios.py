@@ -107,7 +107,7 @@ def test_random_linear_closed_form_against_brute_force_and_sampling_sos():
     # Brute force of the quadratic stage function over the slices at the exact levels: the
     # falsifier's random pool without ascent (half of it on the boundaries, where the max is).
     exact_funnel = dataclasses.replace(funnel, rho=exact, method="closed form", guarantee="none")
-    brute = falsify(problem, exact_funnel, condition="stage", dynamics="taylor", order=1, iterations=0,
+    brute = falsify(problem, exact_funnel, condition="first-order condition", dynamics="taylor", order=1, iterations=0,
                     pool=100_000, n_starts=1, seed=2)
     assert brute.max_margin <= 1e-10
     np.testing.assert_allclose(brute.frame["worst"], exact[1:], rtol=1e-2)
@@ -130,6 +130,6 @@ def test_linear_stage_ratios_are_the_level_ratios_of_sampling_sos():
 def test_dubins_paper_levels_dominate_brute_force():
     problem = dubins(n_knots=11)
     funnel = ef.sampling_sos(problem, stage="paper")
-    brute = falsify(problem, funnel, condition="stage", dynamics="taylor", iterations=0, pool=40_000, n_starts=1)
+    brute = falsify(problem, funnel, condition="first-order condition", dynamics="taylor", iterations=0, pool=40_000, n_starts=1)
     assert brute.max_margin <= 1e-9
     np.testing.assert_allclose(brute.frame["worst"], funnel.rho[1:], rtol=1e-3)

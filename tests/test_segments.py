@@ -32,7 +32,7 @@ def test_a_failing_forward_funnel_hands_back_the_steps_that_certified(shapes, de
     error = caught.value
     partial = error.funnel
     assert error.knot >= 1 and partial is not None and partial.n_knots == error.knot + 1
-    assert partial.certified and ef.verify(partial).passed
+    assert partial.certified and ef.verify(partial).success
     # The same as solving the segment that did certify.
     again = ef.sampling_sos(problem.segment(0, error.knot + 1), shapes=shapes)
     np.testing.assert_allclose(partial.rho, again.rho, rtol=1e-9)
@@ -62,7 +62,7 @@ def test_a_failing_backward_funnel_hands_back_the_steps_after_the_failure(monkey
     error = caught.value
     assert error.knot == failing
     partial = error.funnel
-    assert partial.n_knots == problem.n_knots - failing - 1 and partial.success and ef.verify(partial).passed
+    assert partial.n_knots == problem.n_knots - failing - 1 and partial.success and ef.verify(partial).success
     # Every step certified, but S1 is not the set these slices start from: no overall claim.
     assert not partial.certified and "initial set is not inside" in partial.message
     np.testing.assert_allclose(partial.rho, unlimited.rho[failing + 1 :], rtol=1e-9)

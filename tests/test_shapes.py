@@ -108,31 +108,31 @@ def dubins_funnels():
     return problem, ef.sampling_sos(problem, shapes="optimized"), ef.sampling_sos(problem)
 
 
-def test_the_shape_optimised_dubins_funnel_is_certified_and_re_checks(dubins_funnels):
+def test_the_shape_optimized_dubins_funnel_is_certified_and_re_checks(dubins_funnels):
     problem, optimized, _ = dubins_funnels
     assert optimized.certified and optimized.guarantee == "exact step"
     assert {c.anchor for c in optimized.certificates} == set(range(0, problem.n_knots - 1, 30))
-    assert ef.verify(optimized).passed
+    assert ef.verify(optimized).success
     # A certificate that claims a smaller image than it proved is caught.
     certificates = list(optimized.certificates)
     certificates[10] = dataclasses.replace(certificates[10], shape=1.5 * certificates[10].shape)
     with pytest.raises(ValueError, match="step 10 -> 11: the certificate itself changed"):
         dataclasses.replace(optimized, certificates=tuple(certificates))  # the Funnel refuses the claim
     tampered = dataclasses.replace(optimized, certificates=tuple(certificates), certified=False, guarantee="none")
-    assert not ef.verify(tampered).passed
+    assert not ef.verify(tampered).success
 
 
-def test_the_shape_optimised_dubins_funnel_holds_the_exact_closed_loop(dubins_funnels):
+def test_the_shape_optimized_dubins_funnel_holds_the_exact_closed_loop(dubins_funnels):
     problem, optimized, _ = dubins_funnels
-    simulated = ef.monte_carlo(problem, n_samples=3000, seed=4)
+    simulated = ef.monte_carlo(problem, n_trajectories=3000, seed=4)
     assert contact(optimized, simulated.trajectories).max() <= 1 + 1e-9
-    verdict = ef.falsify(problem, optimized, condition="flow", n_starts=4, pool=200, iterations=10, seed=2)
+    verdict = ef.falsify(problem, optimized, condition="exact step", n_starts=4, pool=200, iterations=10, seed=2)
     assert verdict.max_margin <= 0
 
 
-def test_optimised_shapes_are_much_tighter_than_fixed_ones(dubins_funnels):
+def test_optimized_shapes_are_much_tighter_than_fixed_ones(dubins_funnels):
     problem, optimized, fixed = dubins_funnels
-    simulated = ef.monte_carlo(problem, n_samples=2000, seed=4).trajectories
+    simulated = ef.monte_carlo(problem, n_trajectories=2000, seed=4).trajectories
     knots = [20, 40, 60]
     ratios = {name: radius_ratio(funnel, simulated, every=20)[knots]
               for name, funnel in (("optimized", optimized), ("fixed", fixed))}

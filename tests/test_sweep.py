@@ -96,9 +96,9 @@ def test_the_grid_and_the_method_are_checked_before_any_point_runs():
 
 
 def test_monte_carlo_sweeps_are_reproducible():
-    table = sweep(dubins_with, {"wind": [0.0, 0.1]}, method="monte_carlo", n_samples=500, seed=3,
+    table = sweep(dubins_with, {"wind": [0.0, 0.1]}, method="monte_carlo", n_trajectories=500, seed=3,
                   keep_trajectories=False)
-    again = sweep(dubins_with, {"wind": [0.0, 0.1]}, method="monte_carlo", n_samples=500, seed=3,
+    again = sweep(dubins_with, {"wind": [0.0, 0.1]}, method="monte_carlo", n_trajectories=500, seed=3,
                   keep_trajectories=False)
     assert (table["error"] == "").all()
     np.testing.assert_array_equal(table["rho_final"], again["rho_final"])

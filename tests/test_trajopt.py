@@ -68,7 +68,7 @@ def test_lq_problem_converges_in_two_iterations_to_riccati(oscillator):
     x0 = np.array([1.0, -0.5])
     prob = TrajOptProblem(oscillator, x0, N, tf, Q=Q, R=R, Qf=Qf)
     res = solve_trajopt(prob, options=TrajOptOptions(trust_radius=100.0))
-    assert res.report.converged and res.report.iterations <= 2
+    assert res.report.success and res.report.iterations <= 2
     _, A, B, _ = rk4_step_jacobians(oscillator, np.zeros(2), np.zeros(1), tf / (N - 1))
     u_lqr = _discrete_lqr(A, B, Q, R, Qf, N - 1, x0)
     np.testing.assert_allclose(res.trajectory.u[:-1], u_lqr, atol=1e-6)
@@ -83,7 +83,7 @@ def test_bounds_rate_and_terminal_constraints_hold(pendulum):
     )
     res = solve_trajopt(prob)
     u = res.trajectory.u[:-1, 0]
-    assert res.report.converged
+    assert res.report.success
     assert np.all(np.abs(u) <= 0.8 + 1e-7)
     assert np.all(np.abs(np.diff(u)) <= 1.5 * tf / (N - 1) + 1e-7)
     np.testing.assert_allclose(res.trajectory.x[-1], [np.pi / 4, 0.0], atol=1e-5)
@@ -101,7 +101,7 @@ def test_path_constraint_is_active_and_met(pendulum):
         path_constraints=(PathConstraint("speed", speed, 0.4),),
     )
     res = solve_trajopt(prob)
-    assert res.report.converged
+    assert res.report.success
     assert res.trajectory.x[:, 1].max() <= 0.4 + 1e-6
     assert res.trajectory.x[:, 1].max() >= 0.4 - 1e-3  # active
 
@@ -115,7 +115,7 @@ def test_free_final_time_minimum_time_double_integrator():
         terminal_indices=(0, 1), terminal_values=np.zeros(2),
     )
     res = solve_trajopt(prob)
-    assert res.report.converged
+    assert res.report.success
     assert res.final_time == pytest.approx(2.0, rel=0.03)  # bang-bang optimum t_f = 2
 
 
@@ -166,7 +166,7 @@ def test_defect_is_the_rk4_local_error_against_an_independent_integration(pendul
 
 def test_the_reported_defect_is_that_of_the_returned_trajectory(pendulum):
     res = solve_trajopt(_swing_up(pendulum, 41))
-    assert res.report.converged
+    assert res.report.success
     defect = np.abs(dynamics_defects(res.problem, res.trajectory)).max()
     assert res.report.dynamics_defect == pytest.approx(defect, rel=1e-9)
     assert 1e-10 < res.report.dynamics_defect <= res.options.defect_tolerance
@@ -195,9 +195,9 @@ def test_too_coarse_a_grid_is_reported_not_converged(pendulum):
     # Six knots over 4 s (h = 0.8 s): SCvx solves the transcribed problem, but one RK4 step
     # per interval is 1e-3 from the pendulum's flow, and the solve says so.
     res = solve_trajopt(_swing_up(pendulum, 6))
-    assert not res.report.converged
+    assert not res.report.success
     assert "more knots" in res.report.status
     assert res.report.dynamics_defect > 10 * res.options.defect_tolerance
     # The same problem passes with a looser tolerance, so it was the defect that failed it.
     loose = solve_trajopt(_swing_up(pendulum, 6), options=TrajOptOptions(defect_tolerance=1e-2))
-    assert loose.report.converged
+    assert loose.report.success

@@ -157,14 +157,14 @@ TAMPERINGS = [
 def test_a_tampered_funnel_is_refused_while_it_claims_and_fails_verify_once_it_does_not(funnels, dubins11, name,
                                                                                       which, changes, named):
     funnel = funnels[which]
-    assert ef.verify(funnel).passed
+    assert ef.verify(funnel).success
     variant = changes(funnel, dubins11)
     # While it keeps its claim, the Funnel refuses it (the message names the same thing).
     with pytest.raises(ValueError, match="not backed by this funnel's certificates"):
         R(funnel, **variant)
     # Claiming nothing, it constructs, and verify fails it with the knot and what changed.
     report = ef.verify(R(funnel, **variant, **CLAIMS_NOTHING))
-    assert not report.passed
+    assert not report.success
     assert any(re.search(named, failure) for failure in report.failures), report.failures
     assert report.message.startswith("not verified: ")
 
@@ -172,12 +172,12 @@ def test_a_tampered_funnel_is_refused_while_it_claims_and_fails_verify_once_it_d
 def test_the_untouched_funnels_and_their_identical_copies_pass(funnels):
     for funnel in funnels.values():
         report = ef.verify(funnel, seed=7)
-        assert report.passed and not report.failures and len(report.frame) == funnel.n_knots - 1
+        assert report.success and not report.failures and len(report.frame) == funnel.n_knots - 1
         assert list(report.frame.columns) == list(ef.funnel.VERIFY_COLUMNS)
         assert report.frame["margin"].max() <= 1e-9
         # A copy of the same data is the same claim.
         copy = R(funnel, rho=np.array(funnel.rho), P=np.array(funnel.P))
-        assert copy.certified == funnel.certified and ef.verify(copy).passed
+        assert copy.certified == funnel.certified and ef.verify(copy).success
 
 
 def test_verify_rederives_the_steps_from_the_funnel_and_not_from_the_fingerprints(funnels):
@@ -189,7 +189,7 @@ def test_verify_rederives_the_steps_from_the_funnel_and_not_from_the_fingerprint
     sealed = ef.funnel.claims.seal(forged, funnel.problem, funnel.P, rho, funnel.options)
     variant = R(funnel, rho=rho, certificates=sealed, **CLAIMS_NOTHING)
     report = ef.verify(variant)
-    assert not report.passed and report.frame["passed"].iloc[:4].all() and not report.frame["passed"].iloc[4]
+    assert not report.success and report.frame["holds"].iloc[:4].all() and not report.frame["holds"].iloc[4]
     assert any(failure.startswith("step 4 -> 5: the certificate supports rho[5]") for failure in report.failures)
 
 
@@ -201,9 +201,9 @@ def test_verify_refuses_what_has_no_certificates_and_reports_what_cannot_be_chec
     with pytest.raises(ValueError, match="check_factor"):
         ef.verify(funnels["fixed"], check_factor=1)
     orphan = ef.verify(R(funnels["fixed"], problem=None, **CLAIMS_NOTHING))
-    assert not orphan.passed and "no problem attached" in orphan.failures[0]
+    assert not orphan.success and "no problem attached" in orphan.failures[0]
     relabelled = ef.verify(R(funnels["fixed"], method="multiplier_sos", **CLAIMS_NOTHING))
-    assert not relabelled.passed and not relabelled.frame["passed"].any()
+    assert not relabelled.success and not relabelled.frame["holds"].any()
 
 
 # ----------------------------------------------------------------------------------------
@@ -270,7 +270,7 @@ def test_every_solver_says_what_its_slices_mean_and_which_disturbances_it_covers
         "optimised, one window": (ef.sampling_sos(windy.segment(0, 6), shapes="optimized"),
                                   ("trajectories from S1", "constant over the flight")),
         "multiplier": (ef.multiplier_sos(windy), ("one-step invariant", "per step")),
-        "monte carlo": (ef.monte_carlo(windy, n_samples=20), ("estimate", "constant over the flight")),
+        "monte carlo": (ef.monte_carlo(windy, n_trajectories=20), ("estimate", "constant over the flight")),
         "linear": (ef.linear_ellipsoid(windy), ("estimate", "per step")),
     }
     for name, (funnel, expected) in cases.items():
@@ -330,13 +330,13 @@ def test_multiplier_funnels_store_their_certificates_and_pass_verify(funnels):
     assert first.gram.shape == (10, 10) and first.sos_multiplier is None and first.multiplier.ndim == 1
     assert np.allclose(funnel.rho[1:], [c.level_to for c in funnel.certificates])
     report = ef.verify(funnel)
-    assert report.passed and report.frame["margin"].max() <= 1e-9
+    assert report.success and report.frame["margin"].max() <= 1e-9
 
 
 def test_multiplier_certificates_with_disturbances_pass_verify():
     funnel = ef.multiplier_sos(ef.scenarios.dubins(n_knots=6, wind=0.01))
     assert funnel.certificates[0].sos_multiplier is not None
-    assert ef.verify(funnel).passed
+    assert ef.verify(funnel).success
 
 
 def test_a_multiplier_failure_hands_back_the_steps_that_certified(dubins11, monkeypatch):
@@ -356,4 +356,4 @@ def test_a_multiplier_failure_hands_back_the_steps_that_certified(dubins11, monk
         ef.multiplier_sos(dubins11)
     partial = caught.value.funnel
     assert caught.value.knot == 4 and partial.n_knots == 5 and len(partial.certificates) == 4
-    assert partial.method == "multiplier_sos" and ef.verify(partial).passed
+    assert partial.method == "multiplier_sos" and ef.verify(partial).success

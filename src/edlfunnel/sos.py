@@ -50,13 +50,13 @@ class GramCertificate:
         The solver status (``"optimal"`` when a Gram matrix was found, ``"infeasible"``
         when the solver proved there is none), or ``"odd degree"`` without a solve.
     gram : ndarray, shape (G, G), or None
-        The Gram matrix Q (None unless feasible).
+        The Gram matrix Q (None unless one was found: ``success``).
 
     Examples
     --------
     >>> x = sp.Symbol("x")
     >>> certificate = sos_gram(x**2 + 2 * x + 2, [x])
-    >>> certificate.feasible, [str(m) for m in certificate.monomials]
+    >>> certificate.success, [str(m) for m in certificate.monomials]
     (True, ['1', 'x'])
     """
 
@@ -67,7 +67,7 @@ class GramCertificate:
     gram: np.ndarray = None
 
     @property
-    def feasible(self):
+    def success(self):
         """Whether a Gram matrix was found, i.e. p was certified SOS."""
         return self.gram is not None
 
@@ -88,7 +88,7 @@ class GramCertificate:
         return np.linalg.eigvalsh(self._gram())
 
     def _gram(self):
-        if not self.feasible:
+        if not self.success:
             raise ValueError(f"no Gram matrix: the solver reported {self.status!r}")
         return self.gram
 
@@ -181,7 +181,7 @@ def sos_gram(polynomial, variables, *, solver="CLARABEL", solver_options=None):
     Examples
     --------
     >>> x, y = sp.symbols("x y")
-    >>> sos_gram(x**2 - 2*x*y + 2*y**2, [x, y]).feasible
+    >>> sos_gram(x**2 - 2*x*y + 2*y**2, [x, y]).success
     True
     >>> sos_gram(x**2 - y**2, [x, y]).status
     'infeasible'

@@ -254,7 +254,10 @@ class ConvergenceReport:
     Attributes
     ----------
     method : str
-    converged : bool
+    success : bool
+        The iteration converged: the predicted decrease fell below ``options.tolerance``,
+        the path and terminal violation is within ``options.feasibility_tolerance``, and the
+        RK4 transcription is within ``options.defect_tolerance`` of the exact flow.
     status : str
     iterations : int
     cost : float
@@ -268,7 +271,7 @@ class ConvergenceReport:
         (:func:`dynamics_defects`). The transcription's one RK4 step per interval is met to
         round-off by construction (every iterate is a rollout); this measures how well
         that step represents the continuous dynamics, in units of ``state_scale``.
-        ``converged`` requires it to be at most ``options.defect_tolerance``.
+        ``success`` requires it to be at most ``options.defect_tolerance``.
     time_s : float
         Wall-clock time.
     history : tuple of dict
@@ -277,7 +280,7 @@ class ConvergenceReport:
     """
 
     method: str
-    converged: bool
+    success: bool
     status: str
     iterations: int
     cost: float
@@ -640,7 +643,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
     >>> prob = TrajOptProblem(sys, np.array([1.0, 0.0]), 11, 1.0, R=np.eye(1),
     ...                       terminal_indices=(0, 1), terminal_values=np.zeros(2))
     >>> res = solve_trajopt(prob, options=TrajOptOptions(trust_radius=100.0))
-    >>> res.report.converged, res.report.iterations <= 2
+    >>> res.report.success, res.report.iterations <= 2
     (True, True)
     >>> bool(np.allclose(res.trajectory.x[-1], 0.0, atol=1e-6))
     True
@@ -679,7 +682,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
     radius = options.trust_radius
     history = []
     status = "max_iterations"
-    converged = False
+    success = False
     phi = ev.penalised(Xbar, Ubar, tf, options.penalty)
     iteration = 0
     _log(options, f"SCvx: N={N}, n={n}, m={m}, {len(problem.path_constraints)} path constraints, "
@@ -743,7 +746,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
             # construction; what can still fail is the transcription itself.
             flow = _flow_defect(problem, Xbar, Ubar, tf)
             if flow <= options.defect_tolerance:
-                converged, status = True, "converged"
+                success, status = True, "converged"
             else:
                 status = (f"converged on the grid, but its RK4 transcription is {flow:.3g} (in state_scale units "
                           f"per interval) from the exact flow, above defect_tolerance {options.defect_tolerance:g}: "
@@ -761,7 +764,7 @@ def solve_trajopt(problem, initial_guess=None, options=TrajOptOptions()):
     elapsed = time.perf_counter() - start
     report = ConvergenceReport(
         method="SCvx (trust region, L1 exact penalty, cvxpy/" + options.solver + ")",
-        converged=converged,
+        success=success,
         status=status,
         iterations=iteration,
         cost=ev.cost(X, Ubar, tf),

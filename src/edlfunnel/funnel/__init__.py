@@ -32,7 +32,7 @@ from .outputs import OutputBounds, certified_output_bounds
 from .options import LinearEllipsoidOptions, MonteCarloOptions, MultiplierSOSOptions, SamplingSOSOptions
 from .problem import FunnelProblem
 from .claims import DISTURBANCE_MODELS, SLICE_MEANINGS
-from .result import (DIAGNOSTIC_COLUMNS, GUARANTEES, CertificateError, Funnel, MultiplierCertificate,
+from .result import (DIAGNOSTIC_COLUMNS, GUARANTEES, TIMING_KEYS, CertificateError, Funnel, MultiplierCertificate,
                      StepCertificate)
 from .sampling_sos import goal_level, sampling_sos
 from .tightness import contact, levels_in, minimum_volume_ellipsoid, radius_ratio
@@ -46,6 +46,7 @@ __all__ = [
     "CertificateError",
     "GUARANTEES",
     "DIAGNOSTIC_COLUMNS",
+    "TIMING_KEYS",
     "SLICE_MEANINGS",
     "DISTURBANCE_MODELS",
     "SamplingSOSOptions",

@@ -12,20 +12,23 @@ is a lower bound on the true maximum, so
 
 * a certified level must never be below it (``margin <= 0``): anything else means the
   certificate is wrong;
-* with ``condition="flow"`` it tests the funnel against the exact closed loop (V_{k+1}
+* with ``condition="exact step"`` it tests the funnel against the exact closed loop (V_{k+1}
   after the exact RK4 step, ``substeps`` steps per interval, of the nonlinear dynamics):
   a positive margin there measures what a Taylor truncation or the paper's first-order
   condition leaves out.
 
 Conditions
 ----------
-``"stage"``
+Named as the :data:`~.result.GUARANTEES` they test, so ``condition=funnel.guarantee``
+checks a funnel against its own promise:
+
+``"first-order condition"``
     The paper's stage function g_k (Appendix A), with the Taylor polynomial
     (``dynamics="taylor"``) or the exact dynamics (``dynamics="exact"``).
-``"discrete"``
+``"Taylor model"``
     V_{k+1} of the Taylor-expanded RK4 step map (the model ``stage="discrete"`` certifies
     before its remainder is added).
-``"flow"``
+``"exact step"``
     V_{k+1} of the exact closed-loop step (what ``certified=True`` promises).
 """
 
@@ -44,7 +47,13 @@ from ..sampled.varieties import FunnelVariety
 
 __all__ = ["falsify", "Falsification", "CONDITIONS", "finite_difference_gradient"]
 
-CONDITIONS = ("stage", "discrete", "flow")
+#: What :func:`falsify` can test, strongest first: the :data:`~.result.GUARANTEES` other than
+#: ``"none"`` (module docstring).
+CONDITIONS = ("exact step", "Taylor model", "first-order condition")
+
+#: The names :func:`falsify` used before its conditions were named as the guarantees, and
+#: the new name of each (refused with a ValueError that names it).
+_RENAMED_CONDITIONS = {"stage": "first-order condition", "discrete": "Taylor model", "flow": "exact step"}
 
 
 @dataclass(frozen=True)
@@ -74,9 +83,9 @@ class Falsification:
         return float(self.frame["margin"].max())
 
     @property
-    def violated(self):
-        """Whether some step was shown to fail (a positive margin)."""
-        return self.max_margin > 0.0
+    def success(self):
+        """No step was shown to fail: no positive margin was found (a lower bound, not a proof)."""
+        return not self.max_margin > 0.0
 
 
 def finite_difference_gradient(function, points, columns=None, h=1e-6):
@@ -114,17 +123,17 @@ def finite_difference_gradient(function, points, columns=None, h=1e-6):
 def _objective(problem, funnel, k, anchor, condition, dynamics, order, controller, substeps):
     """The function to maximise at whitened (z, v): the unnormalised stage value.
 
-    For ``condition="flow"`` the start is the funnel's own slice at ``anchor`` (k, or an
+    For ``condition="exact step"`` the start is the funnel's own slice at ``anchor`` (k, or an
     earlier knot for a multi-step certificate) and the exact closed loop runs over the
     knots up to k + 1. The polynomial conditions use the problem's stage at knot k.
     """
     system, ref = problem.system, problem.reference
     rho_k = funnel.rho[k]
-    if condition == "flow":
+    if condition == "exact step":
         start = funnel.slice(anchor)
         whitening = np.linalg.inv(np.linalg.cholesky(start.matrix)).T * np.sqrt(2.0)  # x = c + L z
 
-        def flow(z, v):
+        def exact_step(z, v):
             x = start.center + z @ whitening.T
             w = v @ problem.disturbance_set.whitening.T if system.p else None
             for j in range(anchor, k + 1):
@@ -132,8 +141,8 @@ def _objective(problem, funnel, k, anchor, condition, dynamics, order, controlle
             after = x - ref.x[k + 1]
             return 0.5 * np.einsum("mi,ij,mj->m", after, funnel.P[k + 1], after)
 
-        return flow
-    if condition == "discrete":
+        return exact_step
+    if condition == "Taylor model":
         stage = DiscreteStage(problem, k, order, remainder=False)
         return lambda z, v: rho_k * stage.values(z, v, rho_k)
     stage = PaperStage(problem, k, order)
@@ -183,7 +192,7 @@ def _ascend(objective, starts, dims, iterations, step=0.2):
     return y, value
 
 
-def falsify(problem, funnel, *, condition="stage", dynamics="exact", order=3, n_starts=32, pool=2000,
+def falsify(problem, funnel, *, condition="first-order condition", dynamics="exact", order=3, n_starts=32, pool=2000,
             iterations=60, seed=0, controller="tracking", substeps=None):
     """Search for violations of every step of a funnel, inside the slices and on their boundaries.
 
@@ -192,10 +201,10 @@ def falsify(problem, funnel, *, condition="stage", dynamics="exact", order=3, n_
     problem : FunnelProblem
     funnel : Funnel
         Levels ρ_k to test (forward or backward).
-    condition : {"stage", "discrete", "flow"}
-        What must stay below ρ_{k+1} (module docstring).
+    condition : {"first-order condition", "Taylor model", "exact step"}
+        What must stay below ρ_{k+1}, named as the guarantee it tests (module docstring).
     dynamics : {"exact", "taylor"}
-        For ``condition="stage"``: the real f or its Taylor polynomial of ``order``.
+        For ``condition="first-order condition"``: the real f or its Taylor polynomial of ``order``.
     order : int
         Taylor order for the polynomial conditions (≥ 1).
     n_starts : int
@@ -206,9 +215,9 @@ def falsify(problem, funnel, *, condition="stage", dynamics="exact", order=3, n_
         Ascent iterations per search (≥ 0).
     seed : int, numpy.random.Generator, dict or None
     controller : {"tracking", "zoh"}
-        Closed loop of ``condition="flow"``.
+        Closed loop of ``condition="exact step"``.
     substeps : int, optional
-        RK4 steps per interval for ``condition="flow"`` (≥ 1); default the funnel's own
+        RK4 steps per interval for ``condition="exact step"`` (≥ 1); default the funnel's own
         (``funnel.options.substeps``), else 1.
 
     Returns
@@ -218,8 +227,12 @@ def falsify(problem, funnel, *, condition="stage", dynamics="exact", order=3, n_
     Raises
     ------
     ValueError
-        On invalid options, naming them.
+        On invalid options, naming them (an old condition name, ``"stage"``, ``"discrete"``
+        or ``"flow"``, with its new one).
     """
+    if condition in _RENAMED_CONDITIONS:
+        raise ValueError(f"condition {condition!r} is now called {_RENAMED_CONDITIONS[condition]!r} "
+                         f"(the conditions are named as the guarantees they test: {CONDITIONS})")
     if condition not in CONDITIONS:
         raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
     if dynamics not in ("exact", "taylor"):
@@ -242,9 +255,9 @@ def falsify(problem, funnel, *, condition="stage", dynamics="exact", order=3, n_
     variety = FunnelVariety(n, p, interior=True)
     dims = variety.dims
     anchors = {c.knot: c.anchor for c in funnel.certificates if getattr(c, "anchor", None) is not None}
-    if condition != "flow" and (anchors or not np.allclose(funnel.P, problem.P)):
+    if condition != "exact step" and (anchors or not np.allclose(funnel.P, problem.P)):
         raise ValueError("this funnel's slices do not have the problem's shapes P_k (shapes='optimized'); "
-                         "only condition='flow' tests it")
+                         "only condition='exact step' tests it")
     rows = []
     for k in range(problem.n_knots - 1):
         stage_objective = _objective(problem, funnel, k, anchors.get(k, k), condition, dynamics, order, controller,

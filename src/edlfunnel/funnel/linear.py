@@ -27,7 +27,7 @@ import numpy as np
 from scipy.linalg import eigh, expm
 
 from .options import LinearEllipsoidOptions
-from .result import Funnel, empty_record
+from .result import Funnel, empty_record, funnel_timing
 
 __all__ = ["linear_ellipsoid", "linear_stage_ratios", "linear_stage_levels"]
 
@@ -76,7 +76,7 @@ def linear_ellipsoid(problem, options=None):
         t=problem.t, rho=rho, P=problem.P, reference=reference, method="linear_ellipsoid", certified=False,
         guarantee="none", success=True, message="the initial ellipsoid through the closed-loop linearisation "
         "(an estimate, neither an inner nor an outer bound)", records=records,
-        options=options or LinearEllipsoidOptions(), timing=dict(total=time.perf_counter() - start), problem=problem,
+        options=options or LinearEllipsoidOptions(), timing=funnel_timing(time.perf_counter() - start), problem=problem,
     )
 
 

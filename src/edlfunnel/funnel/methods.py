@@ -50,7 +50,7 @@ def compute_funnel(problem, method="sampling_sos", options=None, **overrides):
     Examples
     --------
     >>> from edlfunnel.scenarios import dubins
-    >>> compute_funnel(dubins(n_knots=5), "monte_carlo", n_samples=50).method
+    >>> compute_funnel(dubins(n_knots=5), "monte_carlo", n_trajectories=50).method
     'monte_carlo'
     """
     if method not in METHODS:

@@ -45,7 +45,7 @@ from ..progress import progress_bar
 from ..trajectory import closed_loop_step
 from .._threads import single_blas_thread
 from .options import MonteCarloOptions, with_overrides
-from .result import Funnel, empty_record
+from .result import Funnel, empty_record, funnel_timing
 
 __all__ = ["monte_carlo", "sampled_disturbances", "worker_config", "BLOCK_SIZE", "IN_PROCESS_CHUNK", "CLIENT_CHUNK", "TRAJECTORY_LIMIT",
            "WORKER_ENVIRONMENT"]
@@ -102,15 +102,12 @@ class _ChunkResult:
         Global index of the first sample attaining ``peak``.
     states : ndarray, shape (N, c, n) or None
         The chunk's trajectories (absolute states), when kept.
-    seconds : float
-        Wall time of the chunk where it ran.
     """
 
     start: int
     peak: np.ndarray
     argmax: np.ndarray
     states: Optional[np.ndarray]
-    seconds: float
 
 
 def _draw(ellipsoid, count, rng):
@@ -181,7 +178,6 @@ def _block_draws(problem, streams, counts, window):
 
 
 def _simulate_blocks(problem, start, streams, counts, controller, substeps, keep, window=None):
-    tic = time.perf_counter()
     reference, system = problem.reference, problem.system
     N = problem.n_knots
     offsets, draws = _block_draws(problem, streams, counts, window)
@@ -201,7 +197,7 @@ def _simulate_blocks(problem, start, streams, counts, controller, substeps, keep
         peak[k] = values[argmax[k]]
         if keep:
             states[k] = x
-    return _ChunkResult(start, peak, start + argmax, states, time.perf_counter() - tic)
+    return _ChunkResult(start, peak, start + argmax, states)
 
 
 def _root_sequence(seed):
@@ -217,21 +213,21 @@ def _root_sequence(seed):
     return np.random.SeedSequence(rng.integers(0, 2**32, size=4, dtype=np.uint64).tolist()), record
 
 
-def _chunks(n_samples, chunk_size, root):
+def _chunks(n_trajectories, chunk_size, root):
     """(start, streams, counts) of every chunk: whole blocks of BLOCK_SIZE, chunk_size rounded up to blocks."""
-    n_blocks = math.ceil(n_samples / BLOCK_SIZE)
+    n_blocks = math.ceil(n_trajectories / BLOCK_SIZE)
     streams = root.spawn(n_blocks)
-    counts = [min(BLOCK_SIZE, n_samples - b * BLOCK_SIZE) for b in range(n_blocks)]
+    counts = [min(BLOCK_SIZE, n_trajectories - b * BLOCK_SIZE) for b in range(n_blocks)]
     per_chunk = max(1, math.ceil(chunk_size / BLOCK_SIZE))
     return [(b * BLOCK_SIZE, streams[b:b + per_chunk], counts[b:b + per_chunk]) for b in range(0, n_blocks, per_chunk)]
 
 
-def _default_chunk(n_samples, client):
+def _default_chunk(n_trajectories, client):
     """:data:`IN_PROCESS_CHUNK` in-process; on a client :data:`CLIENT_CHUNK`, or less so that every worker thread gets two tasks."""
     if client is None:
         return IN_PROCESS_CHUNK
     threads = sum(client.nthreads().values())  # 0 for an adaptive cluster still without workers
-    return min(CLIENT_CHUNK, math.ceil(n_samples / (2 * threads))) if threads else CLIENT_CHUNK
+    return min(CLIENT_CHUNK, math.ceil(n_trajectories / (2 * threads))) if threads else CLIENT_CHUNK
 
 
 def _merge(results, N):
@@ -286,7 +282,7 @@ def _check_client(client):
 def sampled_disturbances(funnel):
     """The disturbance of every trajectory of a Monte Carlo funnel on every knot interval, drawn again from its seed.
 
-    The draws are a function of the seed record, the number of samples and the
+    The draws are a function of the seed record, the number of trajectories and the
     disturbance window alone (the layout-independent streams of the module docstring),
     so they are regenerated without simulating anything: what the loads of the sample
     trajectories need, say (:func:`~edlfunnel.scenarios.entry_envelope`).
@@ -310,7 +306,7 @@ def sampled_disturbances(funnel):
     --------
     >>> import edlfunnel as ef
     >>> problem = ef.scenarios.dubins(n_knots=5, wind=0.1)
-    >>> run = monte_carlo(problem, n_samples=100, seed=2, disturbance_window=2)
+    >>> run = monte_carlo(problem, n_trajectories=100, seed=2, disturbance_window=2)
     >>> w = sampled_disturbances(run)
     >>> w.shape, bool((w[0] == w[1]).all() and (w[1] != w[2]).any())
     ((4, 100, 2), True)
@@ -323,7 +319,7 @@ def sampled_disturbances(funnel):
     root, _ = _root_sequence(funnel.seed)
     window = options.disturbance_window
     draws = [_block_draws(problem, streams, counts, window)[1]
-             for _, streams, counts in _chunks(options.n_samples, IN_PROCESS_CHUNK, root)]
+             for _, streams, counts in _chunks(options.n_trajectories, IN_PROCESS_CHUNK, root)]
     draws = np.concatenate(draws, axis=1)  # (windows, S, p)
     intervals = np.arange(problem.n_knots - 1)
     return draws[np.zeros_like(intervals) if window is None else intervals // window]
@@ -336,7 +332,7 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     ----------
     problem : FunnelProblem
     options : MonteCarloOptions, optional
-        See :class:`~.options.MonteCarloOptions` (n_samples, seed, controller, substeps,
+        See :class:`~.options.MonteCarloOptions` (n_trajectories, seed, controller, substeps,
         keep_trajectories, chunk_size, progress, disturbance_window).
     client : distributed.Client, optional
         Run the chunks as tasks on this Dask cluster (any: ``LocalCluster``,
@@ -345,16 +341,17 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
         Default chunks: :data:`IN_PROCESS_CHUNK` trajectories in-process, and on a client
         :data:`CLIENT_CHUNK` per task, or fewer so that every worker thread gets two tasks.
     **overrides
-        Options given by name, e.g. ``monte_carlo(problem, n_samples=1000, seed=3)``.
+        Options given by name, e.g. ``monte_carlo(problem, n_trajectories=1000, seed=3)``.
 
     Returns
     -------
     Funnel
         ``method="monte_carlo"``, ``guarantee="none"`` (an estimate from inside);
-        ``diagnostics`` holds, per knot, the number of samples and the index (0 … S − 1)
-        of the sample that attains ρ_k. ``seed`` is the record that repeats the run
-        (whatever the chunks or the cluster); ``timing`` has ``"total"`` and
-        ``"simulation"``, the sum of the chunks' wall times where they ran (s).
+        ``diagnostics`` holds, per knot, the number of trajectories and the index (0 … S − 1)
+        of the trajectory that attains ρ_k. ``seed`` is the record that repeats the run
+        (whatever the chunks or the cluster); ``timing`` has the keys of
+        :data:`~.result.TIMING_KEYS`, with ``"solver"`` 0.0 (no SDP) and ``"stages"`` the
+        simulation (s).
         ``trajectories`` (N, S, n) when ``keep_trajectories``.
 
     Raises
@@ -382,8 +379,8 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     --------
     >>> from edlfunnel.scenarios import dubins
     >>> problem = dubins(n_knots=11)
-    >>> one = monte_carlo(problem, n_samples=3000, seed=1, keep_trajectories=False)
-    >>> split = monte_carlo(problem, n_samples=3000, seed=1, chunk_size=1000, keep_trajectories=False)
+    >>> one = monte_carlo(problem, n_trajectories=3000, seed=1, keep_trajectories=False)
+    >>> split = monte_carlo(problem, n_trajectories=3000, seed=1, chunk_size=1000, keep_trajectories=False)
     >>> bool((one.rho == split.rho).all())
     True
     """
@@ -391,15 +388,16 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     if client is not None:
         _check_client(client)
     start = time.perf_counter()
-    N, n, n_samples = problem.n_knots, problem.system.n, options.n_samples
-    if options.keep_trajectories and N * n_samples * n * 8 > TRAJECTORY_LIMIT:
-        raise ValueError(f"keep_trajectories=True would keep {N} x {n_samples} x {n} float64 states "
-                         f"({N * n_samples * n * 8 / 1e9:.1f} GB, above the {TRAJECTORY_LIMIT / 1e9:.1f} GB limit): "
-                         "pass keep_trajectories=False (the levels do not need them) or fewer n_samples")
+    N, n, n_trajectories = problem.n_knots, problem.system.n, options.n_trajectories
+    if options.keep_trajectories and N * n_trajectories * n * 8 > TRAJECTORY_LIMIT:
+        raise ValueError(f"keep_trajectories=True would keep {N} x {n_trajectories} x {n} float64 states "
+                         f"({N * n_trajectories * n * 8 / 1e9:.1f} GB, above the {TRAJECTORY_LIMIT / 1e9:.1f} GB "
+                         "limit): "
+                         "pass keep_trajectories=False (the levels do not need them) or fewer n_trajectories")
     root, seed = _root_sequence(options.seed)
-    chunks = _chunks(n_samples, options.chunk_size or _default_chunk(n_samples, client), root)
+    chunks = _chunks(n_trajectories, options.chunk_size or _default_chunk(n_trajectories, client), root)
     run = (options.controller, options.substeps, options.keep_trajectories, options.disturbance_window)
-    bar = progress_bar(total=n_samples, description="Monte Carlo", progress=options.progress)
+    bar = progress_bar(total=n_trajectories, description="Monte Carlo", progress=options.progress)
     try:
         if client is None:
             results = _run_in_process(problem, chunks, run, bar)
@@ -413,7 +411,7 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     records = []
     for k in range(N):
         row = empty_record()
-        row.update(status="sampled", samples=n_samples, argmax_sample=int(argmax[k]))
+        row.update(status="sampled", samples=n_trajectories, argmax_sample=int(argmax[k]))
         records.append(row)
     trajectories = None
     if options.keep_trajectories:
@@ -425,9 +423,9 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     return Funnel(
         t=problem.t, rho=rho, P=problem.P, reference=problem.reference, method="monte_carlo", certified=False,
         guarantee="none", success=True,
-        message=(f"envelope of {n_samples} simulated trajectories (an inner estimate, {held}), "
+        message=(f"envelope of {n_trajectories} simulated trajectories (an inner estimate, {held}), "
                  f"{len(chunks)} chunk(s) {where}"),
         records=records, options=options, seed=seed,
-        timing=dict(total=time.perf_counter() - start, simulation=sum(r.seconds for r in results)),
+        timing=funnel_timing(time.perf_counter() - start),
         problem=problem, trajectories=trajectories,
     )

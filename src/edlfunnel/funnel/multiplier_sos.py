@@ -59,7 +59,7 @@ import scipy.sparse as sparse
 from ..polynomials import monomial_exponents, monomial_index, polynomial_product
 from .claims import describe_claim, expected_claim, seal
 from .options import MultiplierSOSOptions, with_overrides
-from .result import CertificateError, Funnel, MultiplierCertificate, empty_record
+from .result import CertificateError, Funnel, MultiplierCertificate, empty_record, funnel_timing
 from ..sampled.sdp import timed_solve
 from .stage import build_stages
 
@@ -346,7 +346,7 @@ def multiplier_sos(problem, options=None, **overrides):
                    if not failed else f"{len(failed)} step(s) failed their check: {failed[0][1]}")
         message += "; " + describe_claim(*expected_claim("multiplier_sos", "first-order condition", options, part,
                                                          until + 1))
-        timing = dict(total=time.perf_counter() - start, setup=setup_time, taylor=taylor_time, solver=solver_time)
+        timing = funnel_timing(time.perf_counter() - start, solver_time)
         return Funnel(
             t=part.t, rho=rho[: until + 1], P=part.P, reference=part.reference, method="multiplier_sos",
             certified=False, guarantee="first-order condition", success=not failed, message=message,

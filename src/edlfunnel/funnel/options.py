@@ -482,7 +482,7 @@ class MonteCarloOptions:
 
     Parameters
     ----------
-    n_samples : int
+    n_trajectories : int
         Number of simulated trajectories (≥ 2).
     seed : int, numpy.random.Generator, dict or None
     controller : {"tracking", "zoh"}
@@ -504,7 +504,7 @@ class MonteCarloOptions:
         Monte Carlo of the funnel's own model.
     """
 
-    n_samples: int = 10_000
+    n_trajectories: int = 10_000
     seed: Any = 0
     controller: str = "tracking"
     substeps: int = 1
@@ -514,7 +514,7 @@ class MonteCarloOptions:
     disturbance_window: Optional[int] = None
 
     def __post_init__(self):
-        object.__setattr__(self, "n_samples", _integer("n_samples", self.n_samples, 2))
+        object.__setattr__(self, "n_trajectories", _integer("n_trajectories", self.n_trajectories, 2))
         object.__setattr__(self, "substeps", _integer("substeps", self.substeps, 1))
         if self.disturbance_window is not None:
             object.__setattr__(self, "disturbance_window", _integer("disturbance_window", self.disturbance_window, 1))

@@ -82,8 +82,8 @@ class OutputBounds:
     timing: dict
 
     @property
-    def checked(self):
-        """Every bound passed its fresh-sample check."""
+    def success(self):
+        """Every bound passed its fresh-sample check (the per-row fact is the ``checked`` column)."""
         return bool(self.frame["checked"].all())
 
     def table(self):

@@ -20,8 +20,8 @@ python-control's ``TimeResponseData``):
   for, which :func:`~edlfunnel.funnel.verify.verify` re-checks independently of the solver;
 * the same diagnostics table for every method (:data:`DIAGNOSTIC_COLUMNS`; a column a
   method does not produce is present and empty);
-* the options object, the seed record that repeats the run, wall times in seconds, and
-  the package version.
+* the options object, the seed record that repeats the run, wall times in seconds (the
+  same keys for every method, :data:`TIMING_KEYS`), and the package version.
 
 All arrays of a Funnel are read-only, and ``diagnostics`` is rebuilt from the stored
 records on every access, so a result cannot be changed after the fact; use
@@ -49,7 +49,8 @@ from .claims import (DISTURBANCE_MODELS, SLICE_MEANINGS, check_disturbance_model
                      containment_problem, expected_claim)
 
 __all__ = ["Funnel", "StepCertificate", "MultiplierCertificate", "CertificateError", "GUARANTEES",
-           "DIAGNOSTIC_COLUMNS", "SLICE_MEANINGS", "DISTURBANCE_MODELS", "model_failure"]
+           "DIAGNOSTIC_COLUMNS", "TIMING_KEYS", "SLICE_MEANINGS", "DISTURBANCE_MODELS", "model_failure",
+           "funnel_timing"]
 
 #: What a funnel's levels promise, strongest first.
 #:
@@ -65,6 +66,71 @@ __all__ = ["Funnel", "StepCertificate", "MultiplierCertificate", "CertificateErr
 #: ``"none"``
 #:     an estimate (Monte Carlo from inside, linear propagation), never a bound.
 GUARANTEES = ("exact step", "Taylor model", "first-order condition", "none")
+
+#: Keys of :attr:`Funnel.timing`, the same for every method, each a wall time in seconds.
+#: Every method fills all three (:func:`funnel_timing`); a part a method does not have is
+#: 0.0 (it took no time), never missing. A Funnel built without ``timing`` has NaN for
+#: every key (not measured). ``Funnel`` refuses any other keys.
+TIMING_KEYS = {
+    "total": "wall time of the whole call, from the options check to the returned Funnel (s)",
+    "solver": "time inside the SDP solver, summed over every solve, re-solve and bisection (s); 0.0 for "
+              "monte_carlo and linear_ellipsoid, which solve none",
+    "stages": "total − solver (s): everything but the solver (the stages, samples, Taylor models, "
+              "fresh-sample checks and remainder bounds of the SOS methods; the simulation of monte_carlo; "
+              "the propagation of linear_ellipsoid)",
+}
+
+
+def funnel_timing(total, solver=0.0):
+    """A Funnel's ``timing`` (:data:`TIMING_KEYS`) from a call's wall time and its time in the solver.
+
+    Parameters
+    ----------
+    total : float
+        Wall time of the whole call (s).
+    solver : float
+        Time inside the SDP solver, summed over the solves (s); 0.0 for a method that solves
+        none.
+
+    Returns
+    -------
+    dict
+        ``{"total": total, "solver": solver, "stages": total - solver}``.
+
+    Examples
+    --------
+    >>> funnel_timing(2.5, 2.0)
+    {'total': 2.5, 'solver': 2.0, 'stages': 0.5}
+    """
+    total, solver = float(total), float(solver)
+    return {"total": total, "solver": solver, "stages": total - solver}
+
+
+def _untimed():
+    """The ``timing`` of a Funnel built by hand: NaN for every key of :data:`TIMING_KEYS` (not measured)."""
+    return dict.fromkeys(TIMING_KEYS, math.nan)
+
+
+def _check_timing(timing):
+    """``timing`` as a dict of floats with exactly the keys of :data:`TIMING_KEYS`, or a ValueError naming them."""
+    try:
+        timing = dict(timing)
+    except (TypeError, ValueError):
+        raise TypeError(f"timing must be a mapping with the keys {tuple(TIMING_KEYS)}, got {type(timing).__name__}") from None
+    missing = [key for key in TIMING_KEYS if key not in timing]
+    extra = [key for key in timing if key not in TIMING_KEYS]
+    if missing or extra:
+        found = "; ".join(part for part in (f"missing {missing}" if missing else "",
+                                            f"extra {extra}" if extra else "") if part)
+        raise ValueError(f"timing must have exactly the keys {tuple(TIMING_KEYS)} (seconds, TIMING_KEYS): {found}")
+    checked = {}
+    for key in TIMING_KEYS:
+        value = timing[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise TypeError(f"timing[{key!r}] must be a number of seconds, got {value!r}")
+        checked[key] = float(value)
+    return checked
+
 
 #: Columns of :attr:`Funnel.diagnostics`, the same for every solver (one row per knot).
 #: A step k → k+1 is reported on the row of the knot it certifies (k + 1 going forward,
@@ -408,7 +474,9 @@ class Funnel:
     seed : int, dict or None
         The seed record that repeats the run (see :func:`~edlfunnel._checks.seed_record`).
     timing : mapping
-        Wall times in seconds: ``"total"`` and solver-specific parts.
+        Wall times in seconds, the keys of :data:`TIMING_KEYS` for every method
+        (``"total"``, ``"solver"``, ``"stages"``; 0.0 for a part the method does not have,
+        NaN for a Funnel built without timing). Any other keys are refused.
     problem : FunnelProblem, optional
         The problem solved (what :func:`~edlfunnel.funnel.verify.verify` re-checks against).
     trajectories : ndarray, shape (N, S, n), optional
@@ -432,7 +500,7 @@ class Funnel:
     certificates: tuple = ()
     options: Any = None
     seed: Any = None
-    timing: Any = field(default_factory=dict)
+    timing: Any = field(default_factory=_untimed)
     problem: Any = None
     trajectories: Optional[np.ndarray] = None
     version: str = field(default_factory=_package_version)
@@ -470,7 +538,7 @@ class Funnel:
             raise ValueError(f"records must have one entry per knot ({t.size}), got {len(records)}")
         object.__setattr__(self, "records", records)
         object.__setattr__(self, "certificates", tuple(self.certificates))
-        object.__setattr__(self, "timing", types.MappingProxyType(dict(self.timing)))
+        object.__setattr__(self, "timing", types.MappingProxyType(_check_timing(self.timing)))
         meaning, disturbance = expected_claim(self.method, self.guarantee, self.options, self.problem, t.size)
         check_disturbance_model(disturbance)
         object.__setattr__(self, "slice_meaning", meaning)

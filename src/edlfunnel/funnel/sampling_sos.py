@@ -68,7 +68,8 @@ from .._threads import single_blas_thread
 from .linear import linear_stage_ratios
 from .options import SamplingSOSOptions, with_overrides
 from .programs import Solve, StepPrograms, StepResult
-from .result import CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure
+from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, funnel_timing,
+                     model_failure)
 from .stage import (PREDICTION_MARGIN, PREDICTION_WINDOW, DiscreteStage, batch_step_models, build_stages,
                     evaluate_step_models, install_step_models, linear_step_maps, step_model_batch)
 from .workers import ModelWorker, default_workers
@@ -504,8 +505,7 @@ def _assemble(problem, options, seed, rho, steps, solves, solve_times, total_tim
         if not inside:
             message += "; the initial set is not inside the first slice, so initial states in F_1 only are covered"
     message += "; " + describe_claim(*expected_claim("sampling_sos", guarantee, options, problem, N))
-    timing = dict(total=total_time, solver=float(solve_times.sum()))
-    timing["stages"] = total_time - timing["solver"]
+    timing = funnel_timing(total_time, solve_times.sum())
     return Funnel(
         t=problem.t, rho=rho, P=problem.P, reference=problem.reference, method="sampling_sos",
         certified=certified, guarantee=guarantee, success=success, message=message, records=records,

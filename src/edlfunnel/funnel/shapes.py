@@ -68,17 +68,17 @@ from ..taylor_models import linear_image_bound
 from ..sampled.certificate import fresh_sample_check, psd_part
 from ..sampled.ipm import MaxDetSDP, ShapeSolution
 from .claims import describe_claim, expected_claim, seal
-from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, model_failure,
-                     shape_sdp_failure)
+from .result import (CertificateError, Funnel, StepCertificate, check_time_limit, empty_record, funnel_timing,
+                     model_failure, shape_sdp_failure)
 from .programs import Solve, StepPrograms, StepResult
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, iterate_step_models, tail_bound, weighted_norm_bound
 from ..sampled.varieties import FunnelVariety
 from .workers import ModelWorker, default_workers
 
-__all__ = ["optimized_funnel", "image_forms", "normalised_steps", "certified_level", "young_weights"]
+__all__ = ["optimized_funnel", "image_forms", "normalized_steps", "certified_level", "young_weights"]
 
 
-def normalised_steps(problem, k, shape, order, remainder, steps=1, substeps=1):
+def normalized_steps(problem, k, shape, order, remainder, steps=1, substeps=1):
     """The maps from slice {½ x̄ᵀ S x̄ ≤ 1} at knot k over 1 … ``steps`` steps, in their linearisations' coordinates.
 
     Returns
@@ -92,7 +92,7 @@ def normalised_steps(problem, k, shape, order, remainder, steps=1, substeps=1):
     """
     composed = iterate_step_models(problem, [k], _anchor_transform(problem, shape),
                                    order + REMAINDER_EXTRA_DEGREES if remainder else order, remainder, substeps)
-    return [_normalised(next(composed), problem.system.n, order) for _ in range(steps)]
+    return [_normalized(next(composed), problem.system.n, order) for _ in range(steps)]
 
 
 def _anchor_transform(problem, shape):
@@ -105,7 +105,7 @@ def _anchor_transform(problem, shape):
     return transform
 
 
-def _normalised(step, n, order):
+def _normalized(step, n, order):
     """(u, A, (G, δ)) of one composed step of :func:`~.stage.iterate_step_models` (batch of one)."""
     coefficients, generators, intervals, exponents = step
     A = coefficients[0][:, 1 : 1 + n]  # graded: the linear z monomials follow the constant
@@ -145,10 +145,10 @@ def certified_level(u, A, zonotope, shape, model_level, remainder):
     Parameters
     ----------
     u : StepModel
-        The normalised step map (:func:`normalised_steps`).
+        The normalised step map (:func:`normalized_steps`).
     A : ndarray, shape (n, n)
     zonotope : tuple of ndarray
-        The remainder (G, δ) of the step (:func:`normalised_steps`).
+        The remainder (G, δ) of the step (:func:`normalized_steps`).
     shape : ndarray, shape (n, n)
         P̃.
     model_level : float
@@ -263,7 +263,7 @@ def optimized_funnel(problem, options):
                     k = anchor + i
                     check_time_limit(k, options, start)
                     try:
-                        u, A, zonotope = _normalised(worker.result(handle), n, order)
+                        u, A, zonotope = _normalized(worker.result(handle), n, order)
                     except np.linalg.LinAlgError:
                         raise CertificateError(f"step {k} -> {k + 1}: the linearised step map is singular",
                                                knot=k) from None
@@ -308,7 +308,7 @@ def _shape_funnel(problem, options, seed, shapes, records, certificates, failed,
                + (f", remainder share up to {max(shares):.2g}" if shares else "")
                if success else f"{len(failed)} step(s) failed their check (first: {failed[0]})")
     message += "; " + describe_claim(*expected_claim("sampling_sos", guarantee, options, problem, N))
-    timing = dict(timing, stages=timing["total"] - timing["solver"])
+    timing = funnel_timing(timing["total"], timing["solver"])
     return Funnel(
         t=problem.t, rho=rho, P=P, reference=problem.reference, method="sampling_sos",
         certified=success and remainder, guarantee=guarantee, success=success, message=message, records=records,

@@ -80,7 +80,7 @@ VERIFY_COLUMNS = {
     "residual_bound": "rigorous bound of the residual on the variety",
     "remainder": "what the remainder bound of the exact step adds to the level",
     "injective": "the step map was proved injective on the slice",
-    "passed": "the step holds",
+    "holds": "the step holds",
     "reason": "why it does not (empty when it holds)",
 }
 
@@ -105,9 +105,9 @@ class Verification:
     timing: dict
 
     @property
-    def passed(self):
+    def success(self):
         """Every check held: the data, the ends, and every step re-derived on the new samples."""
-        return bool(not self.failures and len(self.frame) and self.frame["passed"].all())
+        return bool(not self.failures and len(self.frame) and self.frame["holds"].all())
 
     @property
     def max_margin(self):
@@ -117,7 +117,7 @@ class Verification:
     @property
     def message(self):
         """One sentence: what was checked, or the first reasons it failed."""
-        if self.passed:
+        if self.success:
             return (f"verified: {len(self.frame)} steps re-derived from the funnel's own arrays on new samples, "
                     "the certificates are those of this funnel and problem, and the end sets are contained")
         shown = "; ".join(self.failures[:3])
@@ -125,7 +125,7 @@ class Verification:
         return f"not verified: {shown}{more}"
 
     def __repr__(self):
-        return f"Verification(passed={self.passed}, steps={len(self.frame)}, failures={len(self.failures)})"
+        return f"Verification(success={self.success}, steps={len(self.frame)}, failures={len(self.failures)})"
 
 
 def verify(funnel, seed=1, check_factor=CHECK_POINTS_FACTOR):
@@ -144,7 +144,7 @@ def verify(funnel, seed=1, check_factor=CHECK_POINTS_FACTOR):
     Returns
     -------
     Verification
-        ``passed`` when every check holds; ``failures`` says what did not, knot by knot.
+        ``success`` when every check holds; ``failures`` says what did not, knot by knot.
 
     Raises
     ------
@@ -160,12 +160,12 @@ def verify(funnel, seed=1, check_factor=CHECK_POINTS_FACTOR):
     >>> from edlfunnel.scenarios import dubins
     >>> from edlfunnel.funnel import sampling_sos
     >>> funnel = sampling_sos(dubins(n_knots=11), order=3)
-    >>> verify(funnel).passed
+    >>> verify(funnel).success
     True
     >>> lowered = dataclasses.replace(funnel, rho=funnel.rho * np.r_[1.0, np.full(10, 0.99)], certified=False,
     ...                               guarantee="none")
     >>> report = verify(lowered)
-    >>> report.passed, report.failures[0][:45]
+    >>> report.success, report.failures[0][:45]
     (False, 'step 0 -> 1: the certificate was computed for')
     """
     if not isinstance(funnel, Funnel):
@@ -191,7 +191,7 @@ def verify(funnel, seed=1, check_factor=CHECK_POINTS_FACTOR):
     problems = claim_problems(funnel, check_guarantee=funnel.guarantee != "none")
     failures.extend(message for _, message in problems)
     rows = _recheck_steps(funnel, rng, int(check_factor))
-    failures.extend(f"step {row['knot']} -> {row['knot'] + 1}: {row['reason']}" for row in rows if not row["passed"])
+    failures.extend(f"step {row['knot']} -> {row['knot'] + 1}: {row['reason']}" for row in rows if not row["holds"])
     frame = pd.DataFrame(rows, columns=list(VERIFY_COLUMNS))
     return Verification(frame, tuple(failures), dict(total=time.perf_counter() - start))
 
@@ -206,7 +206,7 @@ def _safe(check):
 
 def _failed_row(k, reason):
     return dict(knot=k, level=math.nan, rechecked=math.nan, margin=math.nan, residual_max=math.nan,
-                residual_bound=math.nan, remainder=math.nan, injective=None, passed=False, reason=reason)
+                residual_bound=math.nan, remainder=math.nan, injective=None, holds=False, reason=reason)
 
 
 def _own_problem(funnel):
@@ -393,14 +393,14 @@ def _recheck_fixed_step(k, certificate, stage, rho, n, p, discrete, paper_distur
         reasons.append("the certificate covers the slice boundary only and the step map is not proved injective "
                        "on the slice")
     row.update(rechecked=rechecked, margin=margin, residual_max=float(np.max(np.abs(residual))),
-               residual_bound=bound, remainder=remainder, injective=injective, passed=holds and covered,
+               residual_bound=bound, remainder=remainder, injective=injective, holds=holds and covered,
                reason="; ".join(reasons))
     return row
 
 
 def _recheck_shapes(funnel, own, certificates, rng, check_factor):
     """Shape-optimised steps: each window's maps from the funnel's first slice of the window, computed once."""
-    from .shapes import certified_level, image_forms, normalised_steps
+    from .shapes import certified_level, image_forms, normalized_steps
 
     options, N = funnel.options, funnel.n_knots
     wrap = options.wrap_steps or 1
@@ -422,7 +422,7 @@ def _recheck_shapes(funnel, own, certificates, rng, check_factor):
             continue
         try:
             with np.errstate(over="ignore", invalid="ignore"):
-                maps = normalised_steps(own, anchor, funnel.P[anchor] / funnel.rho[anchor], options.order,
+                maps = normalized_steps(own, anchor, funnel.P[anchor] / funnel.rho[anchor], options.order,
                                         options.bounds_remainder, wanted[-1] + 1 - anchor, options.substeps)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as error:
             for k in wanted:
@@ -486,7 +486,7 @@ def _recheck_shape_step(funnel, certificate, k, u, A, remainder, points_of, n, p
         reasons.append("the certificate covers the slice boundary only and the step map is not proved injective "
                        "on the slice")
     row.update(rechecked=level, margin=margin, residual_max=float(np.max(np.abs(residual))), residual_bound=bound,
-               remainder=level - 1.0 - bound, injective=u.injective, passed=holds and covered,
+               remainder=level - 1.0 - bound, injective=u.injective, holds=holds and covered,
                reason="; ".join(reasons))
     return row
 
@@ -542,5 +542,5 @@ def _recheck_multiplier_step(k, certificate, stage, rho, maps, degree, variety, 
     if mismatch > COEFFICIENT_RTOL:
         reasons.append(f"the stage's coefficients differ from the stage itself by {mismatch:.3g} (relative)")
     row.update(rechecked=rechecked, margin=margin, residual_max=residual, residual_bound=margin_added,
-               passed=holds, reason="; ".join(reasons))
+               holds=holds, reason="; ".join(reasons))
     return row
