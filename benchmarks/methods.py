@@ -32,8 +32,8 @@ def _method_row(problem_name, key, run, mc=None, note=""):
     funnel = run.funnel
     if funnel is None:
         return row
-    # Every funnel's timing has the same keys (TIMING_KEYS): 0.0 s in the solver for a method without one.
-    row.update(solver_s=funnel.timing["solver"], solver_share=funnel.timing["solver"] / funnel.timing["total"])
+    if funnel.method in ("sampling_sos", "multiplier_sos"):  # the others solve no SDP (timing["solver"] 0.0)
+        row.update(solver_s=funnel.timing["solver"], solver_share=funnel.timing["solver"] / funnel.timing["total"])
     row.update(gram_size=as_int(column_max(funnel, "gram_size")), rows=as_int(column_max(funnel, "rows")),
                rho_final=float(funnel.rho[-1]), certified=funnel.certified, guarantee=funnel.guarantee)
     if mc is not None:
