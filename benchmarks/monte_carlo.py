@@ -20,8 +20,8 @@ levels and the same attaining samples as in-process; startup_s the cluster's sta
 
 def _same_envelope(a, b):
     """Whether two Monte Carlo funnels have bit-identical levels and the same attaining samples."""
-    argmax_a = a.diagnostics["argmax_sample"].to_numpy()
-    argmax_b = b.diagnostics["argmax_sample"].to_numpy()
+    argmax_a = a.diagnostics["argmax_trajectory"].to_numpy()
+    argmax_b = b.diagnostics["argmax_trajectory"].to_numpy()
     return bool(np.array_equal(a.rho, b.rho) and np.array_equal(argmax_a, argmax_b))
 
 

@@ -233,8 +233,8 @@ def test_diagnostics_agree_with_quantities_recomputed_from_the_funnel(method, op
     if method == "monte_carlo":
         values = np.array([funnel.value(k, funnel.trajectories[k]) for k in range(11)])
         np.testing.assert_allclose(frame["rho"], values.max(axis=1), rtol=1e-14)
-        np.testing.assert_array_equal(frame["argmax_sample"], values.argmax(axis=1))
-        assert (frame["samples"] == 200).all()
+        np.testing.assert_array_equal(frame["argmax_trajectory"], values.argmax(axis=1))
+        assert (frame["trajectories"] == 200).all() and frame["samples"].isna().all()
 
 
 def _assert_read_only(array, name):

@@ -43,7 +43,7 @@ def client():
 
 def assert_same_run(a, b):
     np.testing.assert_array_equal(a.rho, b.rho)
-    np.testing.assert_array_equal(a.diagnostics["argmax_sample"], b.diagnostics["argmax_sample"])
+    np.testing.assert_array_equal(a.diagnostics["argmax_trajectory"], b.diagnostics["argmax_trajectory"])
     if a.trajectories is not None or b.trajectories is not None:
         np.testing.assert_array_equal(a.trajectories, b.trajectories)
 
@@ -59,8 +59,8 @@ def test_levels_and_argmax_are_those_of_the_kept_trajectories(problem):
     values = np.array([funnel.value(k, funnel.trajectories[k]) for k in range(funnel.n_knots)])
     assert funnel.trajectories.shape == (11, 3_000, 3)
     np.testing.assert_allclose(funnel.rho, values.max(axis=1), rtol=1e-14)
-    np.testing.assert_array_equal(funnel.diagnostics["argmax_sample"], values.argmax(axis=1))
-    assert (funnel.diagnostics["samples"] == 3_000).all()
+    np.testing.assert_array_equal(funnel.diagnostics["argmax_trajectory"], values.argmax(axis=1))
+    assert (funnel.diagnostics["trajectories"] == 3_000).all() and funnel.diagnostics["samples"].isna().all()
     assert funnel.method == "monte_carlo" and funnel.guarantee == "none" and not funnel.certified
     assert dict(funnel.timing) == {"total": funnel.timing["total"], "solver": 0.0, "stages": funnel.timing["total"]}
 

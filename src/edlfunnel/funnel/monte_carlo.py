@@ -411,7 +411,7 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     records = []
     for k in range(N):
         row = empty_record()
-        row.update(status="sampled", samples=n_trajectories, argmax_sample=int(argmax[k]))
+        row.update(status="sampled", trajectories=n_trajectories, argmax_trajectory=int(argmax[k]))
         records.append(row)
     trajectories = None
     if options.keep_trajectories:

@@ -148,7 +148,7 @@ DIAGNOSTIC_COLUMNS = {
     "remainder_share": "share of ρ_{k+1} due to the remainder bound",
     "injective": "the step map's model was proved injective on the slice (the boundary then covers it)",
     "variety": "where the identity was imposed ('boundary' or 'ball')",
-    "samples": "samples of the variety used in the solve",
+    "samples": "samples of the variety used in the solve (SOS solvers)",
     "rows": "independent sampled equalities (SDP rows) or coefficient equalities",
     "gram_size": "side of the Gram matrix (sum of its blocks)",
     "solve_time": "time in the SDP solver for this step (s)",
@@ -160,7 +160,8 @@ DIAGNOSTIC_COLUMNS = {
     "newton_starts": "Newton runs for critical disturbances (paper disturbance sampling)",
     "roots_inside": "critical disturbances found inside W",
     "newton_failed": "Newton runs that did not converge",
-    "argmax_sample": "index of the Monte Carlo sample attaining ρ_k",
+    "trajectories": "simulated trajectories (Monte Carlo)",
+    "argmax_trajectory": "index of the Monte Carlo trajectory attaining ρ_k",
 }
 
 
