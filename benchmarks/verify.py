@@ -15,7 +15,8 @@ __all__ = ["VERIFY_TABLE_COLUMNS", "VERIFY_CASES", "DEFAULT_FUNNEL_CASES", "veri
 VERIFY_TABLE_COLUMNS = ["case", "problem", "knots", "certified", "slice_meaning", "disturbance_model", "solve_s",
                         "verify_s", "ratio", "success", "failed_knot", "rho_final"]
 """Columns of the verify table: solve_s the solver's timing["total"] after a warm-up, verify_s the wall
-time of :func:`~edlfunnel.verify` (new seed), ratio = verify_s / solve_s, success its verdict (:attr:`~edlfunnel.funnel.verify.Verification.success`)."""
+time of :func:`~edlfunnel.verify` (new seed), ratio = verify_s / solve_s,
+success its verdict (:attr:`~edlfunnel.funnel.verify.Verification.success`)."""
 
 #: The verify section's cases: label → (scenario, solver options). The first three are the
 #: default funnels (:data:`DEFAULT_FUNNEL_CASES`, which the verify goal covers); the last is

@@ -54,7 +54,8 @@ def test_newton_converges_on_a_quadratic():
 def test_lifted_funnel_is_never_below_the_falsifier(nonlinear_in_w):
     funnel = ef.sampling_sos(nonlinear_in_w, stage="paper")
     assert funnel.success and funnel.guarantee == "first-order condition"
-    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor", n_starts=16, pool=500)
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor",
+                         n_starts=16, pool=500)
     assert verdict.max_margin <= 1e-9
     # The search is not idle: it gets close to the certified level.
     assert verdict.frame["margin"].max() > -1e-3
@@ -73,7 +74,8 @@ def test_paper_route_certifies_or_says_it_cannot(nonlinear_in_w):
     funnel = ef.sampling_sos(short, stage="paper", disturbance_sampling="paper", seed=0)
     assert funnel.success and funnel.guarantee == "first-order condition"
     assert funnel.diagnostics["checked"].all()
-    verdict = ef.falsify(short, funnel, condition="first-order condition", dynamics="taylor", n_starts=16, pool=500)
+    verdict = ef.falsify(short, funnel, condition="first-order condition", dynamics="taylor",
+                         n_starts=16, pool=500)
     assert verdict.max_margin <= 1e-9
     # Both routes certify the same stage condition, and the lifted one is tight (its
     # falsifier margin is -3e-9), so the paper route's levels can only be at or above it.
@@ -115,7 +117,8 @@ def test_paper_route_certifies_every_step_with_seed_1(nonlinear_in_w):
     assert funnel.success and funnel.guarantee == "first-order condition" and not funnel.certified
     assert funnel.diagnostics["checked"].iloc[1:].all() and (funnel.diagnostics["roots_inside"].iloc[1:] >= 0).all()
     # What it certifies holds: no point of a slice breaks the Taylor model's stage condition.
-    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor", n_starts=8, pool=200)
+    verdict = ef.falsify(nonlinear_in_w, funnel, condition="first-order condition", dynamics="taylor",
+                         n_starts=8, pool=200)
     assert verdict.max_margin <= 1e-9
 
 

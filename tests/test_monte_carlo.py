@@ -250,5 +250,6 @@ def test_sampled_disturbances_need_a_monte_carlo_funnel():
 @pytest.mark.parametrize("window, model", [(None, "constant over the flight"), (1, "per step"),
                                            (3, "held over windows of 3 knots"), (50, "constant over the flight")])
 def test_a_monte_carlo_funnel_states_its_disturbance_model(window, model):
-    run = monte_carlo(integrator_problem(), n_trajectories=100, seed=1, disturbance_window=window, keep_trajectories=False)
+    run = monte_carlo(integrator_problem(), n_trajectories=100, seed=1, disturbance_window=window,
+                      keep_trajectories=False)
     assert run.disturbance_model == model and run.slice_meaning == "estimate"

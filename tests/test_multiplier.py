@@ -58,7 +58,8 @@ def test_multiplier_and_sampling_sos_agree_on_dubins():
     np.testing.assert_allclose(multiplier.rho, sampling.rho, rtol=1e-4)
     frame = multiplier.diagnostics
     assert (frame["gram_size"].iloc[1:] == 10).all() and (frame["rows"].iloc[1:] == 35).all()
-    assert list(multiplier.timing) == ["total", "solver", "stages"] and 0 < multiplier.timing["solver"] < multiplier.timing["total"]
+    assert list(multiplier.timing) == ["total", "solver", "stages"]
+    assert 0 < multiplier.timing["solver"] < multiplier.timing["total"]
 
 
 @pytest.mark.parametrize("kind", ["speed", "additive"])

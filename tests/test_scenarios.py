@@ -130,6 +130,7 @@ def test_linear_stage_ratios_are_the_level_ratios_of_sampling_sos():
 def test_dubins_paper_levels_dominate_brute_force():
     problem = dubins(n_knots=11)
     funnel = ef.sampling_sos(problem, stage="paper")
-    brute = falsify(problem, funnel, condition="first-order condition", dynamics="taylor", iterations=0, pool=40_000, n_starts=1)
+    brute = falsify(problem, funnel, condition="first-order condition", dynamics="taylor", iterations=0, pool=40_000,
+                    n_starts=1)
     assert brute.max_margin <= 1e-9
     np.testing.assert_allclose(brute.frame["worst"], funnel.rho[1:], rtol=1e-3)

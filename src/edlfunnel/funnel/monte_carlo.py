@@ -99,7 +99,7 @@ class _ChunkResult:
     peak : ndarray, shape (N,)
         max over the chunk of V_k.
     argmax : ndarray of int, shape (N,)
-        Global index of the first sample attaining ``peak``.
+        Global index of the first trajectory attaining ``peak``.
     states : ndarray, shape (N, c, n) or None
         The chunk's trajectories (absolute states), when kept.
     """
@@ -392,8 +392,7 @@ def monte_carlo(problem, options=None, *, client=None, **overrides):
     if options.keep_trajectories and N * n_trajectories * n * 8 > TRAJECTORY_LIMIT:
         raise ValueError(f"keep_trajectories=True would keep {N} x {n_trajectories} x {n} float64 states "
                          f"({N * n_trajectories * n * 8 / 1e9:.1f} GB, above the {TRAJECTORY_LIMIT / 1e9:.1f} GB "
-                         "limit): "
-                         "pass keep_trajectories=False (the levels do not need them) or fewer n_trajectories")
+                         "limit): pass keep_trajectories=False (the levels do not need them) or fewer n_trajectories")
     root, seed = _root_sequence(options.seed)
     chunks = _chunks(n_trajectories, options.chunk_size or _default_chunk(n_trajectories, client), root)
     run = (options.controller, options.substeps, options.keep_trajectories, options.disturbance_window)

@@ -116,7 +116,8 @@ def _check_timing(timing):
     try:
         timing = dict(timing)
     except (TypeError, ValueError):
-        raise TypeError(f"timing must be a mapping with the keys {tuple(TIMING_KEYS)}, got {type(timing).__name__}") from None
+        raise TypeError(f"timing must be a mapping with the keys {tuple(TIMING_KEYS)}, "
+                        f"got {type(timing).__name__}") from None
     missing = [key for key in TIMING_KEYS if key not in timing]
     extra = [key for key in timing if key not in TIMING_KEYS]
     if missing or extra:
