@@ -31,9 +31,9 @@ problem = ef.FunnelProblem(system, reference, P, K, initial_set, disturbance_set
 # 5. Certify, re-derive independently, and look for counterexamples of the exact closed-loop step.
 funnel = ef.sampling_sos(problem, seed=0)
 check = ef.verify(funnel)
-search = ef.falsify(problem, funnel, condition="flow", seed=0)
+search = ef.falsify(problem, funnel, condition="exact step", seed=0)
 
 print(funnel.message)
 print(f"certified: {funnel.certified} ({funnel.guarantee}); rho from {funnel.rho[0]:.4g} to {funnel.rho[-1]:.4g}")
-print(f"verify passed: {check.passed}")
-print(f"falsifier: largest margin {search.max_margin:.3g} (violated: {search.violated})")
+print(f"verify success: {check.success}")
+print(f"falsifier: largest margin {search.max_margin:.3g} (no violation found: {search.success})")

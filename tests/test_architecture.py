@@ -151,8 +151,8 @@ def test_the_example_runs_and_certifies():
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert any(line.startswith("certified: True (exact step)") for line in lines), done.stdout
-    assert "verify passed: True" in lines, done.stdout
-    assert any(line.endswith("(violated: False)") for line in lines), done.stdout
+    assert "verify success: True" in lines, done.stdout
+    assert any(line.endswith("(no violation found: True)") for line in lines), done.stdout
     assert seconds < EXAMPLE_SECONDS, f"the example took {seconds:.1f} s"
 
 
