@@ -35,7 +35,7 @@ def test_plot_rho_scales_the_time_axis(linear_funnel):
 def test_plot_stage_slice_draws_the_slice_boundary(linear_funnel):
     problem, funnel = linear_funnel
     k, dims = 3, (0, 2)
-    fig, ax = plotting.plot_stage_slice(problem, funnel, k, dims=dims, n_samples=10, n_grid=21)
+    fig, ax = plotting.plot_stage_slice(problem, funnel, k, dims=dims, n_points=10, n_grid=21)
     outline, samples = ax.get_lines()[:2]
     ellipse = ef.Ellipsoid(problem.P[k][np.ix_(dims, dims)] / funnel.rho[k])
     for line in (outline, samples):

@@ -287,7 +287,7 @@ def plot_tube(funnel, dims=(0, 1, 2), trajectories=None, ax=None, every=3, max_t
     return fig, ax
 
 
-def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=None, n_samples=40,
+def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=None, n_points=40,
                      n_grid=201, seed=0, ax=None):
     """A 2-D slice of B_k with its samples, over the 0-sublevel set of V̇_k (the paper's Figure 4).
 
@@ -316,8 +316,8 @@ def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=N
         Divide the coordinates by these for the axes (e.g. to show km, m/s).
     labels : pair of str, optional
         Axis labels.
-    n_samples, n_grid : int
-        Samples of the slice of B_k; grid points per axis for V̇_k.
+    n_points, n_grid : int
+        Points drawn on the boundary of the slice of B_k; grid points per axis for V̇_k.
     seed : int or numpy.random.Generator
     ax : matplotlib Axes, optional
 
@@ -338,7 +338,7 @@ def plot_stage_slice(problem, funnel, k, dims=(0, 3), units=(1.0, 1.0), labels=N
     ax.contourf(a / units[0], b / units[1], vdot, levels=[vdot.min(), 0.0], colors=["C2"], alpha=0.25)
     ax.contour(a / units[0], b / units[1], vdot, levels=[0.0], colors=["C2"], linewidths=1.0)
     # 400 outline points: smooth at print size even for a very elongated ellipse (whitened spacing).
-    for points, style in ((ellipse.outline(400), "-"), (ellipse.sample_boundary(n_samples, seed), "o")):
+    for points, style in ((ellipse.outline(400), "-"), (ellipse.sample_boundary(n_points, seed), "o")):
         ax.plot(points[:, 0] / units[0], points[:, 1] / units[1], style, color="C0", ms=4,
                 lw=1.5, label=r"$B_k$ in this plane" if style == "-" else "samples of this 2-D section (illustration)")
     ax.plot([], [], color="C2", lw=6, alpha=0.25, label=r"$\dot V_k \leq 0$")
