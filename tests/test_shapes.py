@@ -239,3 +239,13 @@ def test_equivalent_radius_compares_funnels_of_different_shapes(dubins_funnels):
         np.testing.assert_allclose(funnel.equivalent_radius(), semi_axes.prod(axis=1) ** (1.0 / n), rtol=1e-10)
     # optimised shapes are tighter: smaller slices by volume at every knot after the first
     assert np.all(optimized.equivalent_radius()[1:] < fixed.equivalent_radius()[1:])
+
+
+def test_verify_reports_shape_steps_in_the_funnels_own_levels(dubins_funnels):
+    _, optimized, _ = dubins_funnels
+    frame = ef.verify(optimized).frame
+    np.testing.assert_array_equal(frame["level"], optimized.rho[1:])
+    np.testing.assert_allclose(frame["rechecked"] / frame["level"] - 1.0, frame["margin"], rtol=0, atol=1e-15)
+    # The slice holds the certified image, so the smallest level that does is at most ρ_{k+1},
+    # and (the solver's own slice being that image) within round-off of it.
+    assert (frame["margin"] <= 1e-9).all() and (frame["margin"] >= -1e-6).all()

@@ -73,9 +73,10 @@ COEFFICIENT_RTOL = 1e-8
 #: Columns of :attr:`Verification.frame`, one row per step of the funnel.
 VERIFY_COLUMNS = {
     "knot": "k of the step k -> k+1",
-    "level": "the funnel's ρ_{k+1} (shape-optimised: 1, the funnel's slice k + 1 at level 1)",
-    "rechecked": "the level the stored certificate supports, recomputed here",
-    "margin": "rechecked / level − 1 (≤ 0 when the step holds; for shapes, λ_max of the slice in the certified set − 1)",
+    "level": "the funnel's ρ_{k+1}",
+    "rechecked": "the smallest ρ_{k+1} the stored certificate supports, recomputed here (optimised shapes: the level "
+                 "of P_{k+1} that holds the certified image)",
+    "margin": "rechecked / level − 1 (≤ 0 when the step holds)",
     "residual_max": "largest residual of the identity at the new points",
     "residual_bound": "rigorous bound of the residual on the variety",
     "remainder": "what the remainder bound of the exact step adds to the level",
@@ -439,7 +440,7 @@ def _recheck_shapes(funnel, own, certificates, rng, check_factor):
 def _recheck_shape_step(funnel, certificate, k, u, A, remainder, points_of, n, p, certified_level, image_forms,
                         options):
     row = _failed_row(k, "")
-    row["level"] = 1.0
+    row["level"] = float(funnel.rho[k + 1])
     variety = FunnelVariety(n, p, bool(certificate.interior))
     if variety.dims != tuple(certificate.variety):
         row["reason"] = f"the certificate's variety {tuple(certificate.variety)} is not this step's {variety.dims}"
@@ -485,8 +486,11 @@ def _recheck_shape_step(funnel, certificate, k, u, A, remainder, points_of, n, p
     if not covered:
         reasons.append("the certificate covers the slice boundary only and the step map is not proved injective "
                        "on the slice")
-    row.update(rechecked=level, margin=margin, residual_max=float(np.max(np.abs(residual))), residual_bound=bound,
-               remainder=level - 1.0 - bound, injective=u.injective, holds=holds and covered,
+    # The certified set at level λ in the certificate's frame is slice k + 1 at level ρ_{k+1} (1 + margin);
+    # what the remainder adds to λ, (λ − 1 − bound), is that share of it.
+    rechecked = float(funnel.rho[k + 1]) * (1.0 + margin)
+    row.update(rechecked=rechecked, margin=margin, residual_max=float(np.max(np.abs(residual))), residual_bound=bound,
+               remainder=rechecked * (level - 1.0 - bound) / level, injective=u.injective, holds=holds and covered,
                reason="; ".join(reasons))
     return row
 
