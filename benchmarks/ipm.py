@@ -44,7 +44,8 @@ def ipm_table(name="entry", n_knots=31, seed=0, repeats=3):
     pandas.DataFrame
         Columns :data:`IPM_COLUMNS`, one row.
     """
-    from edlfunnel.sampled.ipm import RankOneSDP, _outer, single_blas_thread
+    from edlfunnel._threads import single_blas_thread
+    from edlfunnel.sampled.ipm import RankOneSDP, _outer
     from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
     captured = []
