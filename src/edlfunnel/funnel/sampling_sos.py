@@ -50,10 +50,10 @@ re-checked on new samples with :func:`~.verify.verify`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
-import dataclasses
 
 import numpy as np
 from scipy.linalg import eigh
@@ -78,7 +78,7 @@ from ..sampled.varieties import FunnelVariety
 __all__ = ["sampling_sos", "goal_level"]
 
 
-def _step_programs(problem, options, degree, rng):
+def _step_programs(options, degree, rng):
     """The fixed-shape programs of one funnel: a :class:`~edlfunnel.sampled.StepCertifier` per variety."""
     return StepPrograms(options, degree, rng,
                         lambda sample_set: StepCertifier(sample_set, options.solver, options.solver_options))
@@ -191,7 +191,7 @@ class _FixedShapeSteps:
         self.problem, self.options = problem, options
         self.stages = build_stages(problem, options.stage, options.order, options.bounds_remainder, options.substeps)
         degree = math.ceil(self.stages[0].degree / 2) + options.d
-        self.programs = _step_programs(problem, options, degree, rng)
+        self.programs = _step_programs(options, degree, rng)
         N = problem.n_knots
         self.solves, self.solve_times = np.zeros(N - 1, dtype=int), np.zeros(N - 1)
         self.rho, self.steps = np.empty(N), [None] * (N - 1)
