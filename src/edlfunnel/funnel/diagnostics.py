@@ -31,7 +31,6 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize
 
 from .._checks import as_generator
 from ..ellipsoids import Ellipsoid, sample_unit_sphere
@@ -69,6 +68,9 @@ def _ball_points(count, dim, rng):
 
 def _largest(values, points, n, refine):
     """max of ``values`` (a function of points (M, n + p)) over the product of unit balls, from the best points."""
+    # Imported here: funnel imports this module, and scipy.optimize would add ~0.3 s to its first use.
+    from scipy.optimize import minimize
+
     found = values(points)
     best = float(np.nanmax(found))
     if refine <= 0:
