@@ -23,6 +23,14 @@ Two measurements of what the certificates do not cover sit here too: :func:`rk4_
 how far the certified RK4 closed loop is from the continuous flow, and
 :func:`stage_derivative`, the paper's V̇_k on the exact dynamics (its zero level set is the
 paper's Figure 4).
+
+:func:`along_reference` measures the geometry that makes a slice hard to certify: how
+thin it is, whether its longest axis is the reference's own direction of motion, and how
+many seconds of the reference's motion it spans. Trajectories that differ mainly in their
+timing (an entry vehicle in a denser atmosphere decelerates earlier) fill, at a fixed
+time, a thin set stretched along a stretch of the reference; where the reference bends
+over that stretch, the set bends too, and what an order-r certificate leaves beyond
+degree 2r is real content of the step (the entry chapter measures it).
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ from ..trajectory import check_substeps, closed_loop_step
 from .shapes import young_weights
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, step_taylor_models, tail_bound
 
-__all__ = ["remainder_table", "rk4_gap", "stage_derivative", "REMAINDER_COLUMNS", "ROUNDOFF_MARGIN"]
+__all__ = ["remainder_table", "rk4_gap", "stage_derivative", "along_reference", "ALONG_REFERENCE_COLUMNS", "REMAINDER_COLUMNS", "ROUNDOFF_MARGIN"]
 
 #: Columns of :func:`remainder_table`. Levels are those of the step's own frame: for fixed
 #: shapes the tail is in units of ρ (½‖·‖² in P_{k+1}) and the interval part in units of
@@ -54,6 +62,10 @@ REMAINDER_COLUMNS = ["knot", "anchor", "condition", "model_level", "tail_bound",
 #: this many times its round-off floor (:func:`remainder_table`'s ``roundoff``) it measures
 #: the rounding of the simulation, not the Taylor remainder, and no ratio is reported.
 ROUNDOFF_MARGIN = 100.0
+
+
+#: Columns of :func:`along_reference`.
+ALONG_REFERENCE_COLUMNS = ["knot", "t", "aspect", "alignment", "time_span", "steps_spanned"]
 
 
 def _ball_points(count, dim, rng):
@@ -365,3 +377,76 @@ def rk4_gap(problem, funnel, knots=None, n_points=200, seed=0, rtol=1e-10, subst
         next_slice = funnel.slice(k + 1)
         gaps[index] = math.sqrt(next_slice.value(next_slice.center + stepped - flow).max())
     return float(gaps[0]) if single else gaps
+
+
+def along_reference(funnel, knots=None):
+    """How much of each slice lies along the reference's own motion: aspect, alignment and time span.
+
+    For the slice F_k = {x : ½ (x − x*_k)ᵀ M_k (x − x*_k) ≤ 1}, M_k = P_k / ρ_k, and the
+    reference's velocity ẋ*_k = f(x*_k, u*_k, 0):
+
+    * ``aspect``: its longest semi-axis over its shortest (√ of the condition number of M_k);
+    * ``alignment``: |cos| of the angle between its longest semi-axis and ẋ*_k (1: the slice
+      is longest along the reference's motion);
+    * ``time_span``: the slice's half-width along ẋ*_k (its support √(2 dᵀ M_k⁻¹ d) in the
+      direction d = ẋ*_k / ‖ẋ*_k‖) over the reference's speed ‖ẋ*_k‖: how long the reference
+      takes to cross half the slice in its own direction of motion. Where ``alignment`` is
+      near 1, the states of the slice are, to first order, the reference's states of times
+      t_k ± ``time_span`` plus a thin spread across;
+    * ``steps_spanned``: ``time_span`` over the knot spacing t_{k+1} − t_k (over
+      t_k − t_{k−1} at the last knot).
+
+    All three are measured in the system's coordinates (they change with its units).
+
+    Parameters
+    ----------
+    funnel : Funnel
+        Any funnel with its ``problem`` (certified, estimate or Monte Carlo).
+    knots : sequence of int, optional
+        Knots to measure (default every knot).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per knot, :data:`ALONG_REFERENCE_COLUMNS`; ``t`` and ``time_span`` in the
+        time units of the system. Where ẋ*_k = 0 (an equilibrium) ``alignment`` is NaN and
+        ``time_span`` infinite.
+
+    Raises
+    ------
+    ValueError
+        If the funnel has no ``problem`` or a knot is out of range.
+
+    Examples
+    --------
+    The Dubins car drives at 1 m/s; its slices are a few centimetres long along the track.
+
+    >>> import edlfunnel as ef
+    >>> funnel = ef.sampling_sos(ef.scenarios.dubins(n_knots=11), order=3)
+    >>> table = along_reference(funnel)
+    >>> list(table.columns) == ALONG_REFERENCE_COLUMNS, bool((table.time_span > 0).all())
+    (True, True)
+    """
+    problem = getattr(funnel, "problem", None)
+    if problem is None:
+        raise ValueError("along_reference needs a funnel with its problem (for the reference's velocity)")
+    N = funnel.n_knots
+    steps = range(N) if knots is None else [int(k) for k in np.atleast_1d(knots)]
+    for k in steps:
+        if not 0 <= k < N:
+            raise ValueError(f"knots must lie in 0 … {N - 1}, got {k}")
+    system, ref = problem.system, problem.reference
+    rows = []
+    for k in steps:
+        metric = funnel.P[k] / funnel.rho[k]
+        eigenvalues, axes = np.linalg.eigh(metric)  # ascending: the longest semi-axis first
+        velocity = system.f(ref.x[k][None], ref.u[k][None])[0]
+        speed = float(np.linalg.norm(velocity))
+        spacing = float(ref.t[k + 1] - ref.t[k]) if k + 1 < N else float(ref.t[k] - ref.t[k - 1])
+        direction = velocity / speed if speed > 0 else velocity
+        span = (math.sqrt(2.0 * float(direction @ np.linalg.solve(metric, direction))) / speed if speed > 0
+                else math.inf)
+        rows.append(dict(knot=k, t=float(ref.t[k]), aspect=math.sqrt(eigenvalues[-1] / eigenvalues[0]),
+                         alignment=abs(float(axes[:, 0] @ velocity)) / speed if speed > 0 else math.nan,
+                         time_span=span, steps_spanned=span / spacing))
+    return pd.DataFrame(rows, columns=ALONG_REFERENCE_COLUMNS)
