@@ -48,7 +48,8 @@ from ..trajectory import check_substeps, closed_loop_step
 from .shapes import young_weights
 from .stage import REMAINDER_EXTRA_DEGREES, StepModel, step_taylor_models, tail_bound
 
-__all__ = ["remainder_table", "rk4_gap", "stage_derivative", "along_reference", "ALONG_REFERENCE_COLUMNS", "REMAINDER_COLUMNS", "ROUNDOFF_MARGIN"]
+__all__ = ["remainder_table", "rk4_gap", "stage_derivative", "along_reference", "ALONG_REFERENCE_COLUMNS",
+           "REMAINDER_COLUMNS", "ROUNDOFF_MARGIN"]
 
 #: Columns of :func:`remainder_table`. Levels are those of the step's own frame: for fixed
 #: shapes the tail is in units of ρ (½‖·‖² in P_{k+1}) and the interval part in units of
