@@ -348,8 +348,8 @@ def multiplier_sos(problem, options=None, **overrides):
         return Funnel(
             t=part.t, rho=rho[: until + 1], P=part.P, reference=part.reference, method="multiplier_sos",
             certified=False, guarantee="first-order condition", success=not failed, message=message,
-            records=records[:until] + [last_record("last knot")], certificates=seal(certificates[:until], part, part.P, rho[: until + 1],
-                                                            options),
+            records=records[:until] + [last_record("last knot")],
+            certificates=seal(certificates[:until], part, part.P, rho[: until + 1], options),
             options=options, timing=timing, problem=part,
         )
 
